@@ -58,3 +58,20 @@ def test_pretrained_loads_from_a_local_file(tmp_path):
 def test_bad_arguments(kwargs):
     with pytest.raises(ValueError):
         build(**kwargs)
+
+
+@pytest.mark.parametrize('stride', [8, 4])
+def test_narrow_network(stride):
+    net = build(base_channels=16, out_stride=stride)
+    stages = [m for m in net.backbone.modules()
+              if isinstance(m, torch.nn.Conv2d)]
+    assert stages[0].out_channels == 16 and stages[-1].out_channels == 32
+    out = net(torch.rand(1, 3, 64, 96))
+    assert out.shape == (1, 2, 64 // stride, 96 // stride)
+    if stride == 8:  # a quarter of the width: about 1/16 of the weights
+        assert sum(p.numel() for p in net.parameters()) < 683_330 / 12
+
+
+def test_bad_width_names_the_argument():
+    with pytest.raises(ValueError, match='base_channels'):
+        build(base_channels=0)

@@ -10,9 +10,8 @@ from mmdet.registry import MODELS
 from mmengine.model import BaseModule
 from torch import Tensor
 
-#: Channels of a ResNet's first two stages, by block type.
-_STAGE_CHANNELS = {18: (64, 128), 34: (64, 128), 50: (256, 512),
-                   101: (256, 512)}
+#: Channel expansion of a ResNet's blocks, by depth (Basic / Bottleneck).
+_EXPANSION = {18: 1, 34: 1, 50: 4, 101: 4}
 
 
 @MODELS.register_module()
@@ -37,6 +36,10 @@ class OffsetNet(BaseModule):
             bilinear 2x upsample and a 3x3 conv-BN-ReLU, fused with
             ``layer1``'s features at stride 4.
         in_channels: input image channels.
+        base_channels: width of the ResNet's first stage before expansion
+            (64 in the paper; its stem has the same width). Its stages have
+            ``base_channels * expansion * (1, 2)`` channels; a narrower
+            network (e.g. 16) is for CPU-sized experiments.
         head_channels: channels of the upsampling head's first block (they
             halve per block, down to 16).
         norm_cfg: normalisation of the ResNet and the head.
@@ -49,14 +52,18 @@ class OffsetNet(BaseModule):
                  depth: int = 18,
                  out_stride: int = 8,
                  in_channels: int = 3,
+                 base_channels: int = 64,
                  head_channels: int = 64,
                  norm_cfg: dict = dict(type='BN', requires_grad=True),
                  pretrained: Optional[str] = None,
                  init_cfg: Optional[dict] = None) -> None:
         super().__init__(init_cfg=init_cfg)
-        if depth not in _STAGE_CHANNELS:
+        if depth not in _EXPANSION:
             raise ValueError(f'OffsetNet depth must be one of '
-                             f'{sorted(_STAGE_CHANNELS)}, got {depth}')
+                             f'{sorted(_EXPANSION)}, got {depth}')
+        if base_channels < 1:
+            raise ValueError('OffsetNet base_channels must be >= 1, got '
+                             f'{base_channels}')
         if out_stride not in (8, 4, 2, 1):
             raise ValueError('OffsetNet out_stride must be 8, 4, 2 or 1, '
                              f'got {out_stride}')
@@ -64,6 +71,7 @@ class OffsetNet(BaseModule):
         self.backbone = ResNet(
             depth=depth,
             in_channels=in_channels,
+            base_channels=base_channels,
             num_stages=2,
             strides=(1, 2),
             dilations=(1, 1),
@@ -74,7 +82,8 @@ class OffsetNet(BaseModule):
             style='pytorch',
             init_cfg=None if pretrained is None else dict(
                 type='Pretrained', checkpoint=pretrained))
-        c4, c8 = _STAGE_CHANNELS[depth]
+        c4 = base_channels * _EXPANSION[depth]
+        c8 = 2 * c4
         self.up_blocks = nn.ModuleList()
         channels = c8
         stride, width = 8, head_channels
