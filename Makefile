@@ -1,12 +1,14 @@
 # Two commands do all set-up on a fresh machine (see README):
-#   make demo   the main job (synthetic-data demo; a smoke run until it lands)
-#   make test   the test suite
+#   make demo       the main job: uniform vs ZoomDet on synthetic drone
+#                   data, one seed, about 15 minutes on 2 CPU cores
+#   make test       the test suite
+#   make benchmark  the longer comparison (2 seeds, within 90 minutes)
 # Both install the environment on first use; later runs skip the install.
 VENV  ?= .venv
 PY    := $(VENV)/bin/python
 STAMP := $(VENV)/.zoomdet_installed
 
-.PHONY: all install demo test clean-venv
+.PHONY: all install demo benchmark test clean-venv
 all: demo
 
 $(STAMP): setup.py requirements/build.txt requirements/mmcv.txt \
@@ -18,6 +20,9 @@ install: $(STAMP)
 
 demo: $(STAMP)
 	$(PY) tools/demo.py
+
+benchmark: $(STAMP)
+	$(PY) tools/synthetic_benchmark.py
 
 test: $(STAMP)
 	$(PY) -m pytest tests -q

@@ -1,4 +1,4 @@
-"""Smoke demo of the zoom core on a real aerial frame (``make demo``).
+"""Fit a zoom to an aerial frame's boxes and picture it (the zoom core alone).
 
 Fits an offset field to magnify the frame's annotated objects by
 minimising the zoom loss directly (what OffsetNet learns to predict), then
@@ -7,12 +7,11 @@ picture: the source with its boxes, the uniform canvas, the zoomed canvas
 with the warped boxes, and the magnification heat map.
 
 Uses ``../shared/data/terrain2.png`` when present (its COCO boxes), and a
-synthetic frame otherwise. The synthetic-data detection benchmark will
-replace this as the main job.
+synthetic frame otherwise.
 
 Example::
 
-    python tools/demo.py --out outputs/demo
+    python tools/analysis/fit_zoom.py --out outputs/fit_zoom
 """
 import argparse
 import json
@@ -28,7 +27,8 @@ from zoomdet_mm.structures import ZoomGrid, aligned_iou, zoom_loss
 from zoomdet_mm.visualization import colorize, draw_boxes, side_by_side
 
 HERE = osp.dirname(osp.abspath(__file__))
-SHARED_FRAME = osp.join(HERE, '..', '..', 'shared', 'data', 'terrain2.png')
+SHARED_FRAME = osp.join(HERE, '..', '..', '..', 'shared', 'data',
+                        'terrain2.png')
 
 
 def load_frame(path: str):
@@ -81,7 +81,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--image', default=SHARED_FRAME,
                         help='an image with a *_coco.json beside it')
-    parser.add_argument('--out', default='outputs/demo')
+    parser.add_argument('--out', default='outputs/fit_zoom')
     parser.add_argument('--downsample', type=float, default=2.0,
                         help='canvas = source / downsample')
     parser.add_argument('--steps', type=int, default=60)
@@ -123,7 +123,7 @@ def main() -> None:
         ['source + GT', 'uniform canvas', 'zoomed canvas + warped GT',
          'magnification (0..4x)'])
     os.makedirs(args.out, exist_ok=True)
-    path = osp.join(args.out, 'zoom_demo.png')
+    path = osp.join(args.out, 'fit_zoom.png')
     cv2.imwrite(path, picture)
 
     print(f'{"":10s} {"mean zoom ratio":>16s} {"min":>6s}')

@@ -1,0 +1,39 @@
+"""The main job (``make demo``): uniform vs ZoomDet on synthetic drone data.
+
+Generates the synthetic drone dataset when it is not there yet (cached in
+``data/synthetic_drone``, under a minute), then trains an FCOS detector
+from scratch twice through mmdet's Runner, the same way except for the zoom:
+once on the plain 512 x 384 resize of each 1536 x 1152 frame (uniform) and
+once on a 512 x 384 canvas sampled by ZoomDet's learned zoom (same seed,
+data order, iterations and canvas). Both are evaluated on the val split
+with CocoMetric and ZoomRatioMetric; a side-by-side table is printed, and
+``outputs/demo/`` receives ``results.json``, ``results.md`` and pictures of
+a few val frames (GT, both models' predictions, the zoomed canvas with the
+warped GT, magnification and offset field).
+
+About 15 minutes on 2 CPU cores. One seed and a short schedule: the
+numbers show the mechanism working, not a converged comparison; the
+longer, multi-seed comparison is ``make benchmark``
+(``tools/synthetic_benchmark.py``), whose options this script shares
+(``python tools/demo.py --help``).
+"""
+import os.path as osp
+import sys
+from typing import Optional, Sequence
+
+sys.path.insert(0, osp.dirname(osp.abspath(__file__)))
+from synthetic_benchmark import main as benchmark  # noqa: E402
+
+DEMO_DEFAULTS = ['--out', 'outputs/demo', '--seeds', '0', '--iters', '600',
+                 '--methods', 'uniform', 'zoomdet',
+                 '--pictures', '3', '--log-interval', '50']
+
+
+def main(argv: Optional[Sequence[str]] = None) -> dict:
+    """The benchmark with the demo's defaults; later arguments win."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    return benchmark([*DEMO_DEFAULTS, *argv], title='ZoomDet demo')
+
+
+if __name__ == '__main__':
+    main()
