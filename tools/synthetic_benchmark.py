@@ -49,17 +49,17 @@ from zoomdet_mm.visualization.panels import displacement_map, tensor_to_image
 ROOT = osp.dirname(osp.dirname(osp.abspath(__file__)))
 CONFIGS = osp.join(ROOT, 'configs', 'synthetic')
 #: The rows of the comparison, in table order: name -> (config file,
-#: iterations as a multiple of ``--iters``). ``uniform-2x`` is the uniform
-#: baseline given twice the iterations: at least the training time of
-#: ZoomDet's row (whose step costs more), so a gain of ZoomDet over it is not
-#: bought with compute.
+#: iterations as a multiple of ``--iters``). ``uniform-long`` is the uniform
+#: baseline given 25 % more iterations, more than ZoomDet's extra time per
+#: step here (about 10 %): a gain of ZoomDet over it is not bought with
+#: compute.
 METHODS: Dict[str, Tuple[str, float]] = {
     'uniform': (osp.join(
         CONFIGS, 'fcos_r18-slim_uniform_512x384_synthetic-drone.py'), 1.0),
     'zoomdet': (osp.join(
         CONFIGS, 'fcos_r18-slim_zoomdet_512x384_synthetic-drone.py'), 1.0),
-    'uniform-2x': (osp.join(
-        CONFIGS, 'fcos_r18-slim_uniform_512x384_synthetic-drone.py'), 2.0),
+    'uniform-long': (osp.join(
+        CONFIGS, 'fcos_r18-slim_uniform_512x384_synthetic-drone.py'), 1.25),
 }
 #: Reported columns: (name, key in the Runner's metrics, scale).
 COLUMNS: Tuple[Tuple[str, str, float], ...] = (
@@ -232,12 +232,13 @@ def goal_check(summary: dict) -> List[str]:
         f'ZR_s {zr_s:.2f} (goal > 1.30): '
         f'{"met" if zr_s > 1.3 else "not met"}',
     ]
-    if 'uniform-2x' in summary:
-        more = summary['uniform-2x']
+    if 'uniform-long' in summary:
+        more = summary['uniform-long']
+        factor = METHODS['uniform-long'][1]
         lines.append(
-            f"against uniform-2x (twice the iterations, "
-            f"{more['s/iter']['mean'] * 2 / zoom['s/iter']['mean']:.2f}x "
-            f"ZoomDet's training time): AP_s "
+            f"against uniform-long ({factor}x the iterations, "
+            f"{more['s/iter']['mean'] * factor / zoom['s/iter']['mean']:.2f}"
+            f"x ZoomDet's training time): AP_s "
             f"{zoom['AP_s']['mean'] - more['AP_s']['mean']:+.2f}, AP "
             f"{zoom['AP']['mean'] - more['AP']['mean']:+.2f}")
     return lines
