@@ -20,11 +20,13 @@ import cv2
 import numpy as np
 
 from zoomdet_mm.datasets import SyntheticDroneSpec, make_synthetic_drone
-from zoomdet_mm.visualization import draw_boxes, side_by_side
+from zoomdet_mm.visualization import (crop, densest_window, draw_boxes,
+                                     side_by_side)
 
 
 def preview(out_dir: str) -> str:
-    """The first val frame with its boxes, whole and a 3x crop."""
+    """The first val frame with its boxes, whole and its densest cluster
+    enlarged 3x."""
     with open(osp.join(out_dir, 'annotations', 'val.json')) as f:
         coco = json.load(f)
     first = coco['images'][0]
@@ -32,19 +34,13 @@ def preview(out_dir: str) -> str:
     boxes = np.array([[x, y, x + w, y + h] for x, y, w, h in
                       (a['bbox'] for a in coco['annotations']
                        if a['image_id'] == first['id'])]).reshape(-1, 4)
-    centre = np.median((boxes[:, :2] + boxes[:, 2:]) / 2, axis=0) \
-        if len(boxes) else np.array(image.shape[1::-1]) / 2
-    h, w = image.shape[:2]
-    cw, ch = min(256, w), min(192, h)
-    x0 = int(np.clip(centre[0] - cw / 2, 0, w - cw))
-    y0 = int(np.clip(centre[1] - ch / 2, 0, h - ch))
-    crop = cv2.resize(image[y0:y0 + ch, x0:x0 + cw], None, fx=3, fy=3,
-                      interpolation=cv2.INTER_NEAREST)
-    shifted = (boxes - [x0, y0, x0, y0]) * 3
+    window = densest_window(boxes, image.shape[:2], (256, 192))
+    enlarged, shifted = crop(image, boxes, window, scale=3)
     picture = side_by_side(
         [draw_boxes(image, boxes, (0, 255, 0), thickness=2),
-         draw_boxes(crop, shifted, (0, 255, 0))],
-        [f'val frame 0: {len(boxes)} objects', 'crop x3'], height=480)
+         draw_boxes(enlarged, shifted, (0, 255, 0))],
+        [f'val frame 0: {len(boxes)} objects', 'densest cluster, x3'],
+        height=480)
     path = osp.join(out_dir, 'preview.png')
     cv2.imwrite(path, picture)
     return path

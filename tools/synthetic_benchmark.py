@@ -43,7 +43,8 @@ from mmengine.runner import Runner
 import zoomdet_mm
 from zoomdet_mm.datasets import SyntheticDroneSpec, make_synthetic_drone
 from zoomdet_mm.structures import ZoomGrid
-from zoomdet_mm.visualization import colorize, draw_boxes, side_by_side
+from zoomdet_mm.visualization import (colorize, crop, densest_window,
+                                     draw_boxes, side_by_side)
 from zoomdet_mm.visualization.panels import displacement_map, tensor_to_image
 
 ROOT = osp.dirname(osp.dirname(osp.abspath(__file__)))
@@ -288,35 +289,6 @@ def console_table(summary: dict) -> str:
 # ----------------------------------------------------------------------
 # pictures
 # ----------------------------------------------------------------------
-def _densest_window(boxes: np.ndarray, shape: Tuple[int, int],
-                    size: Tuple[int, int]) -> Tuple[int, int, int, int]:
-    """The ``(x0, y0, x1, y1)`` window of ``size`` (w, h) holding the most
-    GT box centres, centred on one of them."""
-    h, w = shape
-    cw, ch = min(size[0], w), min(size[1], h)
-    if len(boxes) == 0:
-        return 0, 0, cw, ch
-    centres = (boxes[:, :2] + boxes[:, 2:]) / 2
-    best, best_count = centres[0], -1
-    for c in centres:
-        inside = (np.abs(centres - c) < [cw / 2, ch / 2]).all(axis=1).sum()
-        if inside > best_count:
-            best, best_count = c, inside
-    x0 = int(np.clip(best[0] - cw / 2, 0, w - cw))
-    y0 = int(np.clip(best[1] - ch / 2, 0, h - ch))
-    return x0, y0, x0 + cw, y0 + ch
-
-
-def _crop(image: np.ndarray, window, scale: int) -> np.ndarray:
-    x0, y0, x1, y1 = window
-    return cv2.resize(image[y0:y1, x0:x1], None, fx=scale, fy=scale,
-                      interpolation=cv2.INTER_NEAREST)
-
-
-def _shift(boxes: np.ndarray, window, scale: int) -> np.ndarray:
-    return (boxes - [window[0], window[1], window[0], window[1]]) * scale
-
-
 def predict(runner: Runner, index: int):
     """The model's output sample for val frame ``index`` (boxes in
     original-image pixels; ZoomDet's keeps its ``zoom_grid``)."""
@@ -340,17 +312,15 @@ def draw_pictures(runners: Dict[str, Runner], out_dir: str, count: int,
         image = cv2.imread(sample.img_path)
         gt = sample.gt_instances.bboxes
         gt = (gt.tensor if hasattr(gt, 'tensor') else gt).cpu().numpy()
-        window = _densest_window(gt, image.shape[:2], (256, 192))
+        window = densest_window(gt, image.shape[:2], (256, 192))
         scale = 2
-        panels = [draw_boxes(_crop(image, window, scale),
-                             _shift(gt, window, scale), (0, 255, 0))]
+        panels = [draw_boxes(*crop(image, gt, window, scale), (0, 255, 0))]
         titles = [f'GT ({len(gt)} objects), crop x{scale}']
         for name, s in samples.items():
             pred = s.pred_instances
             keep = pred.scores >= score_thr
             boxes = pred.bboxes[keep].cpu().numpy()
-            panels.append(draw_boxes(_crop(image, window, scale),
-                                     _shift(boxes, window, scale),
+            panels.append(draw_boxes(*crop(image, boxes, window, scale),
                                      (0, 128, 255)))
             titles.append(f'{name}: {int(keep.sum())} boxes >= {score_thr}')
         zoomed = [(n, s) for n, s in samples.items() if 'zoom_grid' in s]

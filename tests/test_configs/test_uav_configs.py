@@ -27,6 +27,7 @@ DATASET_OF_FOLDER = {
     'visdrone': ('VisDroneDataset', 10),
     'uavdt': ('UAVDTDataset', 3),
     'seadronessee': ('SeaDronesSeeDataset', 5),
+    'synthetic': ('SyntheticDroneDataset', 3),
 }
 UAV_DATASETS = ('visdrone', 'uavdt', 'seadronessee')
 DETECTORS = ('faster-rcnn_r50_fpn', 'retinanet_r50_fpn')

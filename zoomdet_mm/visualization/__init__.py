@@ -1,4 +1,6 @@
 """Pictures of the zoom: boxes, canvases and magnification heat maps."""
-from .zoom_pictures import colorize, draw_boxes, side_by_side
+from .zoom_pictures import (colorize, crop, densest_window, draw_boxes,
+                            side_by_side)
 
-__all__ = ['colorize', 'draw_boxes', 'side_by_side']
+__all__ = ['colorize', 'crop', 'densest_window', 'draw_boxes',
+           'side_by_side']

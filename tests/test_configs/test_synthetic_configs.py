@@ -1,0 +1,60 @@
+"""The two rows of the synthetic drone benchmark differ by the zoom alone."""
+import os.path as osp
+
+from mmengine.config import Config
+
+REPO = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
+FOLDER = osp.join(REPO, 'configs', 'synthetic')
+UNIFORM = 'fcos_r18-slim_uniform_512x384_synthetic-drone.py'
+ZOOMDET = 'fcos_r18-slim_zoomdet_512x384_synthetic-drone.py'
+PARENT_KEYS = ('mean', 'std', 'bgr_to_rgb', 'pad_size_divisor')
+
+
+def load(name: str) -> dict:
+    return Config.fromfile(osp.join(FOLDER, name)).to_dict()
+
+
+def test_same_detector_schedule_data_and_evaluation():
+    uniform, zoomdet = load(UNIFORM), load(ZOOMDET)
+    for key in ('train_cfg', 'param_scheduler', 'randomness',
+                'val_evaluator', 'test_evaluator', 'default_hooks'):
+        assert uniform[key] == zoomdet[key], key
+    model_u, model_z = dict(uniform['model']), dict(zoomdet['model'])
+    pre_u, pre_z = model_u.pop('data_preprocessor'), model_z.pop(
+        'data_preprocessor')
+    assert model_u == model_z
+    assert model_u['backbone']['init_cfg'] is None  # learned from scratch
+    assert {k: pre_u[k] for k in PARENT_KEYS} == {
+        k: pre_z[k] for k in PARENT_KEYS}
+    assert (pre_u['type'], pre_z['type']) == ('DetDataPreprocessor',
+                                              'ZoomDetDataPreprocessor')
+    optim_u, optim_z = dict(uniform['optim_wrapper']), dict(
+        zoomdet['optim_wrapper'])
+    assert optim_z.pop('paramwise_cfg') == {'custom_keys': {
+        'data_preprocessor.offset_net': {'lr_mult': 0.1}}}
+    assert optim_u == optim_z
+    assert zoomdet['custom_hooks'] == [{'type': 'BoxWarpHook'}]
+    assert 'custom_hooks' not in uniform or not uniform['custom_hooks']
+
+
+def test_same_canvas_the_zoom_samples_from_the_full_frame():
+    uniform, zoomdet = load(UNIFORM), load(ZOOMDET)
+    for split in ('train', 'val', 'test'):
+        loader_u = dict(uniform[f'{split}_dataloader'])
+        loader_z = dict(zoomdet[f'{split}_dataloader'])
+        data_u, data_z = dict(loader_u.pop('dataset')), dict(
+            loader_z.pop('dataset'))
+        assert loader_u == loader_z  # batch, sampler, workers
+        steps_u, steps_z = data_u.pop('pipeline'), data_z.pop('pipeline')
+        assert data_u == data_z
+        assert [t['type'] for t in steps_z] == [
+            'ZoomResize' if t['type'] == 'Resize' else t['type']
+            for t in steps_u]
+        for t_u, t_z in zip(steps_u, steps_z):
+            if t_u['type'] == 'Resize':
+                assert t_z['scale'] == t_u['scale'] == (512, 384)
+                assert t_z['max_source_scale'] == (1536, 1152)
+            elif t_u['type'] == 'PackDetInputs':
+                assert 'zoom_canvas_shape' in t_z['meta_keys']
+            else:
+                assert t_u == t_z
