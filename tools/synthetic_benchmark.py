@@ -51,9 +51,9 @@ ROOT = osp.dirname(osp.dirname(osp.abspath(__file__)))
 CONFIGS = osp.join(ROOT, 'configs', 'synthetic')
 #: The rows of the comparison, in table order: name -> (config file,
 #: iterations as a multiple of ``--iters``). ``uniform-long`` is the uniform
-#: baseline given 25 % more iterations, more than ZoomDet's extra time per
-#: step here (about 10 %): a gain of ZoomDet over it is not bought with
-#: compute.
+#: baseline given 25 % more iterations, about ZoomDet's extra time per step
+#: on 2 CPU cores (10-25 %): the compute-matched baseline (the goal check
+#: prints the measured time ratio).
 METHODS: Dict[str, Tuple[str, float]] = {
     'uniform': (osp.join(
         CONFIGS, 'fcos_r18-slim_uniform_512x384_synthetic-drone.py'), 1.0),
