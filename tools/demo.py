@@ -11,7 +11,7 @@ with CocoMetric and ZoomRatioMetric; a side-by-side table is printed, and
 a few val frames (GT, both models' predictions, the zoomed canvas with the
 warped GT, magnification and offset field).
 
-About 15 minutes on 2 CPU cores. One seed and a short schedule: the
+About 13-15 minutes on 2 CPU cores. One seed and a short schedule: the
 numbers show the mechanism working, not a converged comparison; the
 longer, multi-seed comparison is ``make benchmark``
 (``tools/synthetic_benchmark.py``), whose options this script shares

@@ -230,7 +230,7 @@ def goal_check(summary: dict) -> List[str]:
         f'{"met" if gain_s >= 3 else "not met"}',
         f'AP gain {gain:+.2f} (goal >= 0): '
         f'{"met" if gain >= 0 else "not met"}',
-        f'ZR_s {zr_s:.2f} (goal > 1.30): '
+        f'ZR_s {zr_s:.3f} (goal > 1.30): '
         f'{"met" if zr_s > 1.3 else "not met"}',
     ]
     if 'uniform-long' in summary:

@@ -25,6 +25,7 @@ import json
 import multiprocessing
 import os
 import os.path as osp
+import sys
 import time
 from dataclasses import asdict, dataclass
 from typing import Callable, Dict, List, Optional, Tuple
@@ -400,6 +401,18 @@ def is_cached(out_dir: str, spec: SyntheticDroneSpec, seed: int) -> bool:
     return True
 
 
+def _show_progress(split: str, done: int, total: int, start: float) -> None:
+    """A bar redrawn in place on a terminal; a line per tenth in a log."""
+    tty = sys.stdout.isatty()
+    if not tty and done % max(1, total // 10) and done != total:
+        return
+    filled = int(30 * done / total)
+    print(f'{chr(13) if tty else ""}  {split:5s} [{"#" * filled}'
+          f'{"." * (30 - filled)}] {done}/{total} frames, '
+          f'{time.time() - start:5.1f} s',
+          end='\n' if not tty or done == total else '', flush=True)
+
+
 def _write_frame(job: Tuple[SyntheticDroneSpec, int, str, int, str, int]
                  ) -> Tuple[str, List[List[float]], List[int]]:
     spec, seed, split, index, out_dir, quality = job
@@ -454,12 +467,7 @@ def make_synthetic_drone(out_dir: str, seed: int = 0,
                     map(_write_frame, jobs)):
                 frames.append(frame)
                 if progress:
-                    done = int(30 * (index + 1) / num)
-                    print(f'\r  {split:5s} [{"#" * done}{"." * (30 - done)}]'
-                          f' {index + 1}/{num} frames, '
-                          f'{time.time() - start:5.1f} s', end='', flush=True)
-            if progress:
-                print(flush=True)
+                    _show_progress(split, index + 1, num, start)
             coco = _coco(spec, split, frames)
             with open(osp.join(out_dir, 'annotations', f'{split}.json'),
                       'w') as f:
