@@ -17,12 +17,11 @@ longer, multi-seed comparison is ``make benchmark``
 (``tools/synthetic_benchmark.py``), whose options this script shares
 (``python tools/demo.py --help``).
 """
-import os.path as osp
 import sys
 from typing import Optional, Sequence
 
-sys.path.insert(0, osp.dirname(osp.abspath(__file__)))
-from synthetic_benchmark import main as benchmark  # noqa: E402
+# the sibling script (this script's folder is first on sys.path)
+from synthetic_benchmark import main as benchmark
 
 DEMO_DEFAULTS = ['--out', 'outputs/demo', '--seeds', '0', '--iters', '600',
                  '--methods', 'uniform', 'zoomdet',

@@ -110,24 +110,27 @@ def set_canvas(cfg: Config, canvas: Tuple[int, int],
 
 def set_schedule(cfg: Config, iters: int, seed: int, work_dir: str,
                  log_interval: int) -> None:
-    """``iters`` training iterations (warm-up, then cosine), no validation
-    during training (the benchmark tests once, at the end, with the
-    config's val settings as its test settings), one checkpoint at the end,
-    ``seed`` for weights, data order and augmentation."""
+    """``iters`` training iterations (the config's warm-up and cosine decay,
+    stretched to them), no validation during training (the benchmark tests
+    once, at the end, with the config's val settings as its test settings),
+    one checkpoint at the end, ``seed`` for weights, data order and
+    augmentation."""
     if iters < 1:
         raise ValueError(f'--iters must be >= 1, got {iters}')
+    kinds = [s['type'] for s in cfg.param_scheduler]
+    if kinds != ['LinearLR', 'CosineAnnealingLR']:
+        raise ValueError(
+            'the benchmark stretches a LinearLR warm-up + CosineAnnealingLR '
+            'schedule (configs/synthetic/_base_/schedule_cpu.py) to --iters; '
+            f'this config has {kinds}: inherit that schedule')
     warmup = min(WARMUP_ITERS, max(iters // 4, 1))
+    cfg.param_scheduler[0].update(begin=0, end=warmup)
+    cfg.param_scheduler[1].update(begin=warmup, end=max(iters, warmup + 1))
     cfg.train_cfg.max_iters = iters
     cfg.train_cfg.pop('val_interval', None)
     # IterBasedTrainLoop validates at its last iteration whatever the
     # interval: without a val loop the evaluation runs once, in test()
     cfg.val_cfg = cfg.val_dataloader = cfg.val_evaluator = None
-    cfg.param_scheduler = [
-        dict(type='LinearLR', start_factor=0.01, by_epoch=False, begin=0,
-             end=warmup),
-        dict(type='CosineAnnealingLR', by_epoch=False, begin=warmup,
-             end=max(iters, warmup + 1), eta_min_ratio=0.05),
-    ]
     cfg.default_hooks.checkpoint.update(interval=iters, by_epoch=False)
     cfg.default_hooks.logger.interval = log_interval
     cfg.randomness = dict(seed=seed, deterministic=False)
@@ -182,6 +185,7 @@ def run_one(name: str, cfg: Config, clock: Clock) -> Tuple[dict, Runner]:
     metrics = runner.test()
     row = dict(method=name, seed=cfg.randomness.seed,
                iters=cfg.train_cfg.max_iters,
+               warmup_iters=cfg.param_scheduler[0]['end'],
                s_per_iter=seconds_per_iter(runner), train_s=train_s,
                metrics={k: float(v) for k, v in metrics.items()})
     clock(f'{name} seed {row["seed"]}: ' + ', '.join(
@@ -291,12 +295,13 @@ def console_table(summary: dict) -> str:
 # ----------------------------------------------------------------------
 def predict(runner: Runner, index: int):
     """The model's output sample for val frame ``index`` (boxes in
-    original-image pixels; ZoomDet's keeps its ``zoom_grid``)."""
-    dataset = runner.test_dataloader.dataset
-    model = runner.model
-    model.eval()
+    original-image pixels; ZoomDet's keeps its ``zoom_grid``) and the
+    ``(C, H, W)`` image its test pipeline gave (ZoomDet's: the source)."""
+    item = runner.test_dataloader.dataset[index]
+    runner.model.eval()
     with torch.no_grad():
-        return model.test_step(pseudo_collate([dataset[index]]))[0]
+        sample = runner.model.test_step(pseudo_collate([item]))[0]
+    return sample, item['inputs']
 
 
 def draw_pictures(runners: Dict[str, Runner], out_dir: str, count: int,
@@ -307,7 +312,8 @@ def draw_pictures(runners: Dict[str, Runner], out_dir: str, count: int,
     dataset = first.test_dataloader.dataset
     paths = []
     for index in range(min(count, len(dataset))):
-        samples = {n: predict(r, index) for n, r in runners.items()}
+        outputs = {n: predict(r, index) for n, r in runners.items()}
+        samples = {n: sample for n, (sample, _) in outputs.items()}
         sample = next(iter(samples.values()))
         image = cv2.imread(sample.img_path)
         gt = sample.gt_instances.bboxes
@@ -327,9 +333,7 @@ def draw_pictures(runners: Dict[str, Runner], out_dir: str, count: int,
         for name, s in zoomed[:1]:
             grid: ZoomGrid = s.zoom_grid
             sx, sy = s.metainfo['zoom_source_meta']['scale_factor']
-            source = cv2.resize(image, None, fx=sx, fy=sy) \
-                if (sx, sy) != (1.0, 1.0) else image
-            pixels = torch.from_numpy(source).permute(2, 0, 1)[None].float()
+            pixels = outputs[name][1][None].float()
             canvas = tensor_to_image(grid.warp(pixels.to(
                 grid.grid.device))[0])
             warped = grid.to_zoomed([torch.from_numpy(
@@ -427,15 +431,15 @@ def main(argv: Optional[Sequence[str]] = None,
                 runners[method] = runner
     summary = summarize(rows, args.methods)
     settings = dict(
-        methods={m: dict(config=rows[i]['config'], iters=rows[i]['iters'])
-                 for i, m in enumerate(args.methods)},
+        methods={r['method']: {k: r[k] for k in ('config', 'iters',
+                                                   'warmup_iters')}
+                 for r in rows if r['seed'] == args.seeds[0]},
         seeds=args.seeds, iters=args.iters, batch_size=batch_size,
         cfg_options=args.cfg_options,
         canvas=list(args.canvas), frame_size=list(args.frame_size),
         data=dict(folder=args.data, seed=args.data_seed,
                   counts=manifest['counts'],
                   generator_version=manifest['generator_version']),
-        warmup_iters=min(WARMUP_ITERS, max(args.iters // 4, 1)),
         zoomdet_mm=zoomdet_mm.__version__, torch=torch.__version__,
         machine=f'{platform.machine()}, {os.cpu_count()} CPUs, '
         f'{"CUDA" if torch.cuda.is_available() else "no GPU"}',

@@ -3,7 +3,6 @@
 import importlib
 import json
 import os.path as osp
-import sys
 
 import cv2
 import pytest
@@ -26,14 +25,11 @@ def tools(monkeypatch):
 def demo_run(tmp_path_factory):
     """tools/demo.py at tiny sizes: 4 iterations, one picture."""
     root = tmp_path_factory.mktemp('demo')
-    sys.path.insert(0, osp.join(REPO, 'tools'))
-    try:
-        demo = importlib.import_module('demo')
-        results = demo.main(['--data', str(root / 'data'), '--out',
-                             str(root / 'out'), '--iters', '4',
-                             '--pictures', '1', *TINY])
-    finally:
-        sys.path.remove(osp.join(REPO, 'tools'))
+    with pytest.MonkeyPatch.context() as patch:
+        patch.syspath_prepend(osp.join(REPO, 'tools'))
+        results = importlib.import_module('demo').main([
+            '--data', str(root / 'data'), '--out', str(root / 'out'),
+            '--iters', '4', '--pictures', '1', *TINY])
     return root / 'out', results
 
 

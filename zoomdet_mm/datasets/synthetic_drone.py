@@ -358,7 +358,7 @@ def render_frame(spec: SyntheticDroneSpec, seed: int, split: str,
     return np.clip(image, 0, 255).astype(np.uint8), boxes, labels
 
 
-def _coco(spec: SyntheticDroneSpec, split: str,
+def _coco(spec: SyntheticDroneSpec,
           frames: List[Tuple[str, List[List[float]], List[int]]]) -> dict:
     images, annotations = [], []
     for image_id, (file_name, boxes, labels) in enumerate(frames, 1):
@@ -387,8 +387,9 @@ def is_cached(out_dir: str, spec: SyntheticDroneSpec, seed: int) -> bool:
         return False
     with open(path) as f:
         manifest = json.load(f)
-    if {k: manifest.get(k) for k in _manifest(spec, seed)} != json.loads(
-            json.dumps(_manifest(spec, seed))):
+    # through json, as stored: tuples become lists
+    expected = json.loads(json.dumps(_manifest(spec, seed)))
+    if {k: manifest.get(k) for k in expected} != expected:
         return False
     for split in SPLITS:
         ann = osp.join(out_dir, 'annotations', f'{split}.json')
@@ -468,7 +469,7 @@ def make_synthetic_drone(out_dir: str, seed: int = 0,
                 frames.append(frame)
                 if progress:
                     _show_progress(split, index + 1, num, start)
-            coco = _coco(spec, split, frames)
+            coco = _coco(spec, frames)
             with open(osp.join(out_dir, 'annotations', f'{split}.json'),
                       'w') as f:
                 json.dump(coco, f)

@@ -10,9 +10,6 @@ from mmdet.registry import MODELS
 from mmengine.model import BaseModule
 from torch import Tensor
 
-#: Channel expansion of a ResNet's blocks, by depth (Basic / Bottleneck).
-_EXPANSION = {18: 1, 34: 1, 50: 4, 101: 4}
-
 
 @MODELS.register_module()
 class OffsetNet(BaseModule):
@@ -30,7 +27,7 @@ class OffsetNet(BaseModule):
     normalised coordinates) and cover the whole (padded) input.
 
     Args:
-        depth: ResNet depth, one of 18, 34, 50, 101.
+        depth: ResNet depth, one of mmdet ResNet's (18, 34, 50, 101, 152).
         out_stride: output resolution, 8 (the paper's default) or 4, 2, 1
             through a light upsampling head (paper Table 7): per halving, a
             bilinear 2x upsample and a 3x3 conv-BN-ReLU, fused with
@@ -58,9 +55,9 @@ class OffsetNet(BaseModule):
                  pretrained: Optional[str] = None,
                  init_cfg: Optional[dict] = None) -> None:
         super().__init__(init_cfg=init_cfg)
-        if depth not in _EXPANSION:
+        if depth not in ResNet.arch_settings:
             raise ValueError(f'OffsetNet depth must be one of '
-                             f'{sorted(_EXPANSION)}, got {depth}')
+                             f'{sorted(ResNet.arch_settings)}, got {depth}')
         if base_channels < 1:
             raise ValueError('OffsetNet base_channels must be >= 1, got '
                              f'{base_channels}')
@@ -82,7 +79,8 @@ class OffsetNet(BaseModule):
             style='pytorch',
             init_cfg=None if pretrained is None else dict(
                 type='Pretrained', checkpoint=pretrained))
-        c4 = base_channels * _EXPANSION[depth]
+        block = ResNet.arch_settings[depth][0]  # Basic- or Bottleneck
+        c4 = base_channels * block.expansion
         c8 = 2 * c4
         self.up_blocks = nn.ModuleList()
         channels = c8
