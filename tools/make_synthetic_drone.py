@@ -1,11 +1,12 @@
 """Generate the synthetic drone dataset (seeded, cached) and a preview PNG.
 
-Writes ``OUT/{train,val}/*.jpg``, ``OUT/annotations/{train,val}.json``
-(COCO; classes swimmer, boat, buoy) and ``OUT/manifest.json``; a second run
-with the same arguments finds it cached. ``OUT/preview.png`` shows the first
-val frame with its boxes and a crop of its densest cluster. The configs in
-``configs/synthetic/`` read it from ``data/synthetic_drone/`` or from
-``SYNTHETIC_DRONE_ROOT``.
+Writes ``OUT/{train,val,test}/*.jpg``,
+``OUT/annotations/{train,val,test}.json`` (COCO; classes swimmer, boat, buoy)
+and ``OUT/manifest.json``, then prints the frames and objects per split; a
+second run with the same arguments finds it cached. ``OUT/preview.png``
+shows the first val frame with its boxes and a crop of its densest cluster.
+The configs in ``configs/synthetic/`` read it from ``data/synthetic_drone/``
+or from ``SYNTHETIC_DRONE_ROOT``.
 
 Example::
 
@@ -47,20 +48,33 @@ def preview(out_dir: str) -> str:
 
 
 def main(argv: Optional[Sequence[str]] = None) -> dict:
+    """Generate (or find cached) the dataset and its preview.
+
+    Returns:
+        the manifest, with per-split frame and object counts.
+    """
+    default = SyntheticDroneSpec()  # one source for the defaults
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--out', default='data/synthetic_drone')
     parser.add_argument('--seed', type=int, default=0)
-    parser.add_argument('--num-train', type=int, default=96)
-    parser.add_argument('--num-val', type=int, default=24)
-    parser.add_argument('--size', type=int, nargs=2, default=(1536, 1152),
+    parser.add_argument('--num-train', type=int, default=default.num_train)
+    parser.add_argument('--num-val', type=int, default=default.num_val)
+    parser.add_argument('--num-test', type=int, default=default.num_test,
+                        help='frames of the held-out test split')
+    parser.add_argument('--size', type=int, nargs=2,
+                        default=(default.width, default.height),
                         metavar=('W', 'H'), help='frame size')
     parser.add_argument('--workers', type=int, default=None,
                         help='processes (default: CPUs, at most 4)')
     args = parser.parse_args(argv)
     spec = SyntheticDroneSpec(num_train=args.num_train, num_val=args.num_val,
-                              width=args.size[0], height=args.size[1])
+                              num_test=args.num_test, width=args.size[0],
+                              height=args.size[1])
     manifest = make_synthetic_drone(args.out, seed=args.seed, spec=spec,
                                     workers=args.workers)
+    for split, count in manifest['counts'].items():
+        print(f"{split + ':':6s} {count['frames']} frames, "
+              f"{count['objects']} objects")
     print(f'preview: {preview(args.out)}')
     return manifest
 

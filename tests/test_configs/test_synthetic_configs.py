@@ -58,3 +58,25 @@ def test_same_canvas_the_zoom_samples_from_the_full_frame():
                 assert 'zoom_canvas_shape' in t_z['meta_keys']
             else:
                 assert t_u == t_z
+
+
+def test_val_and_test_read_their_own_split():
+    """val chooses settings, the held-out test split is reported on: never
+    the same frames."""
+    for name in (UNIFORM, ZOOMDET):
+        cfg = load(name)
+        for split in ('val', 'test'):
+            dataset = cfg[f'{split}_dataloader']['dataset']
+            assert dataset['ann_file'] == f'annotations/{split}.json', name
+            assert dataset['data_prefix'] == {'img': f'{split}/'}, name
+            assert dataset['test_mode'] is True
+            coco, zoom = cfg[f'{split}_evaluator']
+            assert coco['type'] == 'CocoMetric'
+            assert coco['ann_file'] == (dataset['data_root']
+                                        + f'annotations/{split}.json')
+            assert zoom == {'type': 'ZoomRatioMetric'}
+        # otherwise evaluated alike: same pipeline, batch and sampler
+        val, test = dict(cfg['val_dataloader']), dict(cfg['test_dataloader'])
+        assert val.pop('dataset')['pipeline'] == test.pop(
+            'dataset')['pipeline'], name
+        assert val == test, name

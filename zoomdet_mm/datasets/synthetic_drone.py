@@ -11,15 +11,17 @@ magnification matters.
 
 Every frame is drawn from its own generator, seeded by ``(seed, split,
 index)``, so a frame does not depend on the frames before it or on the split
-sizes. Objects are drawn supersampled (4x) and area-averaged, like a camera,
-and their boxes are the extents of their drawn pixels (alpha >= 0.3), in
-mmdet's corner convention.
+sizes. Three splits (:data:`SPLITS`): ``train``, ``val`` for choosing
+settings, and ``test``, held out, to report on. Objects are drawn
+supersampled (4x) and area-averaged, like a camera, and their boxes are the
+extents of their drawn pixels (alpha >= 0.3), in mmdet's corner convention.
 
 Layout written by :func:`make_synthetic_drone`::
 
-    DIR/manifest.json                   generator version, seed, spec, counts
-    DIR/annotations/{train,val}.json    COCO
-    DIR/{train,val}/000000.jpg ...
+    DIR/manifest.json                      generator_version, seed, spec,
+                                           counts
+    DIR/annotations/{train,val,test}.json  COCO
+    DIR/{train,val,test}/000000.jpg ...
 """
 import json
 import multiprocessing
@@ -38,7 +40,10 @@ from mmdet.registry import DATASETS
 CLASSES = ('swimmer', 'boat', 'buoy')
 #: Bumped whenever a change would draw different frames: invalidates caches.
 GENERATOR_VERSION = 1
-SPLITS = ('train', 'val')
+#: A frame's seed holds its split's position here: new splits go at the end,
+#: so the frames of the earlier ones stay the same ('test' was appended
+#: without a version bump; the spec in the manifest changed with it).
+SPLITS = ('train', 'val', 'test')
 _SUPERSAMPLE = 4
 _ALPHA_IN_BOX = 0.3
 
@@ -59,7 +64,8 @@ class SyntheticDroneSpec:
     """What to generate.
 
     Args:
-        num_train / num_val: frames per split.
+        num_train / num_val / num_test: frames per split (see
+            :meth:`frames`).
         width / height: frame size in pixels.
         clusters: ``(lo, hi)`` clusters per frame (inclusive).
         cluster_size: ``(lo, hi)`` objects per cluster (inclusive).
@@ -68,6 +74,7 @@ class SyntheticDroneSpec:
     """
     num_train: int = 96
     num_val: int = 24
+    num_test: int = 48
     width: int = 1536
     height: int = 1152
     clusters: Tuple[int, int] = (2, 4)
@@ -79,9 +86,19 @@ class SyntheticDroneSpec:
         if self.width < 64 or self.height < 64:
             raise ValueError('SyntheticDroneSpec frames must be at least '
                              f'64 x 64, got {self.width} x {self.height}')
-        if self.num_train < 1 or self.num_val < 1:
-            raise ValueError('SyntheticDroneSpec needs num_train >= 1 and '
-                             'num_val >= 1')
+        empty = [f'num_{s}={self.frames(s)}' for s in SPLITS
+                 if self.frames(s) < 1]
+        if empty:
+            raise ValueError('SyntheticDroneSpec needs num_train, num_val '
+                             f"and num_test >= 1, got {', '.join(empty)}")
+
+    def frames(self, split: str) -> int:
+        """The number of frames of ``split``, one of :data:`SPLITS`."""
+        counts = dict(train=self.num_train, val=self.num_val,
+                      test=self.num_test)
+        if split not in counts:
+            raise ValueError(f'unknown split {split!r}: one of {SPLITS}')
+        return counts[split]
 
 
 # ----------------------------------------------------------------------
@@ -381,7 +398,8 @@ def _manifest(spec: SyntheticDroneSpec, seed: int) -> dict:
 
 
 def is_cached(out_dir: str, spec: SyntheticDroneSpec, seed: int) -> bool:
-    """Whether ``out_dir`` holds this exact dataset, every file in place."""
+    """Whether ``out_dir`` holds this exact dataset: its manifest, and the
+    annotations and every image of each of :data:`SPLITS` in place."""
     path = osp.join(out_dir, 'manifest.json')
     if not osp.isfile(path):
         return False
@@ -458,7 +476,7 @@ def make_synthetic_drone(out_dir: str, seed: int = 0,
         if workers > 1 else None
     try:
         for split in SPLITS:
-            num = spec.num_train if split == 'train' else spec.num_val
+            num = spec.frames(split)
             os.makedirs(osp.join(out_dir, split), exist_ok=True)
             jobs = [(spec, seed, split, i, out_dir, jpeg_quality)
                     for i in range(num)]

@@ -1,6 +1,8 @@
 # The synthetic drone dataset of tools/make_synthetic_drone.py (1536 x 1152
 # frames, swimmer / boat / buoy, 4-80 px), seen by the detector on a
 # 512 x 384 canvas: the uniform 3x downsample leaves most objects 1-6 px.
+# Splits: val (annotations/val.json) for choosing settings, test
+# (annotations/test.json, held out) for what a Runner's test() reports.
 #
 # data_root: SYNTHETIC_DRONE_ROOT=/path/ (ending in '/'), default
 # data/synthetic_drone/ (where `make demo` generates it).
@@ -69,8 +71,19 @@ val_dataloader = dict(
                  ann_file='annotations/val.json',
                  data_prefix=dict(img='val/'), test_mode=True,
                  pipeline=test_pipeline, backend_args=backend_args))
-test_dataloader = val_dataloader
+test_dataloader = dict(
+    batch_size=2,
+    num_workers=2,
+    persistent_workers=False,
+    drop_last=False,
+    sampler=dict(type='DefaultSampler', shuffle=False),
+    dataset=dict(type=dataset_type, data_root=data_root,
+                 ann_file='annotations/test.json',
+                 data_prefix=dict(img='test/'), test_mode=True,
+                 pipeline=test_pipeline, backend_args=backend_args))
 val_evaluator = [dict(type='CocoMetric', metric='bbox',
                       ann_file=data_root + 'annotations/val.json'),
                  dict(type='ZoomRatioMetric')]
-test_evaluator = val_evaluator
+test_evaluator = [dict(type='CocoMetric', metric='bbox',
+                       ann_file=data_root + 'annotations/test.json'),
+                  dict(type='ZoomRatioMetric')]
