@@ -245,3 +245,96 @@ def test_without_detection_grad_only_the_zoom_loss_trains_offsets(
     losses['loss_zoom'].backward()
     conv = model.data_preprocessor.offset_net.offset_conv
     assert conv.weight.grad.abs().sum() > 0
+
+
+# ----------------------------------------------------------------------
+# the zoom's own random stream, normalisation after the warp, its input
+# ----------------------------------------------------------------------
+@pytest.mark.parametrize('kind', ['faster_rcnn', 'retinanet'])
+def test_the_zoom_leaves_the_detector_initialisation_alone(kind, tiny_coco,
+                                                           tmp_path):
+    """Same seed, with and without the zoom: every detector tensor is the
+    same at initialisation, and so is the global random state after it."""
+    plain = build_detector(tiny_detector_cfg(kind, tiny_coco,
+                                             str(tmp_path)))
+    state_plain = torch.get_rng_state()
+    zoom = build_detector(zoomdet_cfg(kind, tiny_coco, str(tmp_path)))
+    assert torch.equal(torch.get_rng_state(), state_plain)
+    want = plain.state_dict()
+    got = {k: v for k, v in zoom.state_dict().items()
+           if not k.startswith('data_preprocessor.')}
+    assert got.keys() == want.keys()
+    for key, value in want.items():
+        assert torch.equal(got[key], value), key
+    # the zoom modules are random too, and depend on the seed
+    other = build_detector(zoomdet_cfg(kind, tiny_coco, str(tmp_path)),
+                           seed=1)
+    weight = 'data_preprocessor.offset_net.backbone.conv1.weight'
+    assert not torch.equal(zoom.state_dict()[weight],
+                           other.state_dict()[weight])
+
+
+def test_normalising_after_the_warp_equals_normalising_before(tiny_coco,
+                                                              tmp_path):
+    """The canvas and the offset network's input equal the parent's
+    normalised source warped by the same grid, padding included."""
+    cfg = zoomdet_cfg('retinanet', tiny_coco, str(tmp_path),
+                      offset_input='point')
+    model = build_detector(cfg).eval()
+    pre = model.data_preprocessor
+    seen = []
+
+    class Recording(FixedOffsets):
+        def forward(self, images):
+            seen.append(images)
+            return super().forward(images)
+
+    pre.offset_net = Recording(radial_offsets())
+    zoomdet_mm.attach(model)
+    batch = first_batch(cfg, 'test', batch_size=2)
+    with torch.no_grad():
+        data = pre(copy.deepcopy(batch), False)
+        parent = super(type(pre), pre).forward(copy.deepcopy(batch), False)
+    source = parent['inputs']  # normalised, padded, by DetDataPreprocessor
+    samples = data['data_samples']
+    shapes = [tuple(s.img_shape) for s in samples]
+    src_shapes = [tuple(s.zoom_source_meta['img_shape']) for s in samples]
+    grid = ZoomGrid.from_offsets(
+        radial_offsets().expand(2, -1, -1, -1), src_shapes, shapes,
+        out_pad_shape=tuple(data['inputs'].shape[-2:]))
+    want = grid.warp(source, padding_value=pre.pad_value)
+    torch.testing.assert_close(data['inputs'], want, atol=1e-4, rtol=1e-5)
+    small = [(-(-h // 2), -(-w // 2)) for h, w in shapes]
+    uniform = ZoomGrid.uniform(src_shapes, small, tuple(seen[0].shape[-2:]))
+    torch.testing.assert_close(
+        seen[0], uniform.warp(source, padding_value=pre.pad_value),
+        atol=1e-4, rtol=1e-5)
+
+
+def test_antialiased_offset_input_sees_what_point_sampling_skips(
+        tiny_coco, tmp_path):
+    """A 2 x 2 px bright object between the sampling points of a 6x
+    reduction: point sampling misses it, the antialiased input shows it,
+    and keeps a flat image flat."""
+    import zoomdet_mm.models  # noqa: F401
+    pre = {mode: MODELS.build(dict(
+        type='ZoomDetDataPreprocessor', downsample=6.0, offset_input=mode,
+        mean=[0.0] * 3, std=[1.0] * 3)) for mode in ('point', 'antialias')}
+    source = torch.zeros(1, 3, 96, 96)
+    source[..., 6:8, 6:8] = 255.0  # centres of 6x pixels at 3, 9, 15 ...
+    small = {mode: p.offset_input(source, [(96, 96)], [(96, 96)], (96, 96))
+             for mode, p in pre.items()}
+    assert small['point'].shape == small['antialias'].shape == (1, 3, 16, 16)
+    assert small['point'].max() == 0
+    assert small['antialias'].max() > 5
+    flat = torch.full((1, 3, 96, 96), 100.0)
+    torch.testing.assert_close(pre['antialias'].offset_input(
+        flat, [(96, 96)], [(96, 96)], (96, 96)), torch.full(
+            (1, 3, 16, 16), 100.0))
+
+
+def test_bad_offset_input_fails_at_build():
+    import zoomdet_mm  # noqa: F401
+    with pytest.raises(ValueError, match='offset_input'):
+        MODELS.build(dict(type='ZoomDetDataPreprocessor',
+                          offset_input='area'))

@@ -1,8 +1,10 @@
 """ZoomDetDataPreprocessor: zooms every batch before any mmdet detector."""
 import math
-from typing import Dict, List, Optional, Sequence, Tuple
+from contextlib import contextmanager
+from typing import Dict, Iterator, List, Optional, Sequence, Tuple
 
 import torch
+import torch.nn.functional as F
 from mmdet.models.data_preprocessors import DetDataPreprocessor
 from mmdet.registry import MODELS
 from mmdet.structures import DetDataSample
@@ -25,6 +27,26 @@ _NO_HOOK = ('ZoomDetDataPreprocessor zooms the images, but no BoxWarpHook is '
             'zoomdet_mm.attach(model) after init_detector / before '
             'DetInferencer use, or set '
             'data_preprocessor.enabled=False for the plain detector.')
+
+#: Added to the global seed for the zoom modules' own random stream, so that
+#: building them leaves the detector's initialisation untouched.
+ZOOM_SEED_OFFSET = 0x200D
+
+
+@contextmanager
+def zoom_random_stream() -> Iterator[None]:
+    """Run a block on a random stream of its own (CPU), derived from the
+    global seed, and give the global stream back untouched afterwards.
+
+    The zoom modules are built (and initialised) before the detector's
+    backbone; drawing their weights from the global stream would shift
+    every detector weight after them, so a uniform and a ZoomDet config
+    with the same seed would not start from the same detector.
+    """
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed((torch.initial_seed() + ZOOM_SEED_OFFSET)
+                          % (2**63))
+        yield
 
 
 class PendingZoomRatios:
@@ -55,10 +77,14 @@ def _like(boxes, tensor: Tensor):
 class ZoomDetDataPreprocessor(DetDataPreprocessor):
     """mmdet's ``DetDataPreprocessor`` followed by the ZoomDet zoom.
 
-    After the parent has normalised, padded and stacked the batch (the
-    *source*), a uniform copy downsampled by ``downsample`` goes through
-    ``offset_net``; the offsets define a ``ZoomGrid`` from the canvas to the
-    source, and the source is warped onto the canvas the detector sees.
+    After the parent has padded and stacked the batch (the *source*, kept
+    un-normalised), a uniform copy downsampled by ``downsample`` goes
+    through ``offset_net``; the offsets define a ``ZoomGrid`` from the
+    canvas to the source, and the source is warped onto the canvas the
+    detector sees. Normalisation (``mean`` / ``std``) runs on the canvas
+    and on the offset network's input, after resampling: a per-channel
+    affine map commutes with bilinear sampling, whose weights sum to one,
+    and the source has up to ``(source / canvas)^2`` times more pixels.
     The canvas has the source's shape, or ``zoom_canvas_shape`` from the
     ``ZoomResize`` transform, which keeps a larger source.
 
@@ -81,6 +107,12 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
             downsampled by this factor (>= 1). 2 keeps the FLOPs of the
             paper's OffsetNet within Table 8's +3.7 % of Faster R-CNN at
             800 x 1333.
+        offset_input: how that input is resampled from the source:
+            ``'antialias'`` (bilinear with a filter as wide as the
+            reduction, so an object smaller than a pixel's footprint still
+            shows as a faint blob) or ``'point'`` (bilinear at the pixel
+            centres, as a plain resize; at a 6x reduction it skips most
+            4-12 px objects).
         box_transform: ``'nearest'`` (paper) or ``'exact'`` for the GT.
         detection_grad: whether the detection loss trains the offset
             network through the warp (the paper: both losses do). False
@@ -95,6 +127,7 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
                  offset_net: dict = dict(type='OffsetNet'),
                  zoom_loss: dict = dict(type='ZoomLoss'),
                  downsample: float = 2.0,
+                 offset_input: str = 'antialias',
                  box_transform: str = 'nearest',
                  detection_grad: bool = True,
                  enabled: bool = True,
@@ -104,15 +137,20 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
         if downsample < 1:
             raise ValueError(f'ZoomDetDataPreprocessor downsample must be '
                              f'>= 1, got {downsample}')
+        if offset_input not in ('antialias', 'point'):
+            raise ValueError("ZoomDetDataPreprocessor offset_input must be "
+                             f"'antialias' or 'point', got {offset_input!r}")
         if box_transform not in ('nearest', 'exact'):
             raise ValueError("ZoomDetDataPreprocessor box_transform must be "
                              f"'nearest' or 'exact', got {box_transform!r}")
         # The parent runs batch augments inside its forward; here they must
         # see the zoomed canvas and its boxes, so they move aside.
         self.canvas_augments, self.batch_augments = self.batch_augments, None
-        self.offset_net = MODELS.build(offset_net)
+        with zoom_random_stream():
+            self.offset_net = MODELS.build(offset_net)
         self.zoom_loss = MODELS.build(zoom_loss)
         self.downsample = float(downsample)
+        self.offset_input_mode = offset_input
         self.box_transform = box_transform
         self.detection_grad = detection_grad
         self.enabled = enabled
@@ -121,25 +159,53 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
     def init_weights(self) -> None:
         """mmengine initialises a detector's children that define this:
         without it the offset network's ``pretrained`` would never load."""
-        self.offset_net.init_weights()
+        if hasattr(self.offset_net, 'init_weights'):
+            with zoom_random_stream():
+                self.offset_net.init_weights()
 
     # ------------------------------------------------------------------
     def forward(self, data: dict, training: bool = False) -> dict:
-        data = super().forward(data=data, training=training)
-        inputs, samples = data['inputs'], data['data_samples']
-        if self.enabled:
-            if samples is None:
+        if not self.enabled:
+            data = super().forward(data=data, training=training)
+            inputs, samples = data['inputs'], data['data_samples']
+        else:
+            if data.get('data_samples') is None:
                 raise ValueError('ZoomDetDataPreprocessor needs the data '
                                  'samples (their img_shape) to zoom')
             if not self.hook_attached:
                 raise RuntimeError(_NO_HOOK.format(
                     what='the zoom loss would be dropped' if training else
                     'predictions would stay in the zoomed space'))
+            with self._raw_source():
+                data = super().forward(data=data, training=training)
+            inputs, samples = data['inputs'], data['data_samples']
             inputs = self.zoom(inputs, samples, training)
         if training and self.canvas_augments is not None:
             for augment in self.canvas_augments:
                 inputs, samples = augment(inputs, samples)
         return {'inputs': inputs, 'data_samples': samples}
+
+    @contextmanager
+    def _raw_source(self) -> Iterator[None]:
+        """The parent's forward without its normalisation (cast, channel
+        order, padding and stacking only); ``normalize`` follows the warp."""
+        enabled, self._enable_normalize = self._enable_normalize, False
+        try:
+            yield
+        finally:
+            self._enable_normalize = enabled
+
+    def normalize(self, images: Tensor, shapes: Sequence[Shape]) -> Tensor:
+        """``(B, C, H, W)`` resampled raw images -> normalised as the parent
+        would, with everything outside image ``i``'s top-left ``shapes[i]``
+        set to ``pad_value`` (the parent's padding of a normalised batch)."""
+        if not self._enable_normalize:
+            return images
+        images = (images - self.mean) / self.std
+        for i, (h, w) in enumerate(shapes):
+            images[i, :, h:, :] = self.pad_value
+            images[i, :, :h, w:] = self.pad_value
+        return images
 
     def _padded(self, shape: Shape) -> Shape:
         d = self.pad_size_divisor
@@ -148,23 +214,34 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
     def offset_input(self, inputs: Tensor, src_shapes: Sequence[Shape],
                      canvas_shapes: Sequence[Shape],
                      canvas_pad: Shape) -> Tensor:
-        """The uniform canvas downsampled by ``downsample``: what the offset
-        network sees; its padded extent matches the padded canvas."""
+        """The uniform canvas downsampled by ``downsample``, normalised:
+        what the offset network sees; its padded extent matches the padded
+        canvas (``inputs``: the raw source batch)."""
         d = self.downsample
         small = [(max(2, math.ceil(h / d)), max(2, math.ceil(w / d)))
                  for h, w in canvas_shapes]
         small_pad = (max(2, math.ceil(canvas_pad[0] / d)),
                      max(2, math.ceil(canvas_pad[1] / d)))
-        grid = ZoomGrid.uniform(src_shapes, small, small_pad,
-                                device=inputs.device)
-        return grid.warp(inputs, padding_value=self.pad_value)
+        if self.offset_input_mode == 'point':
+            grid = ZoomGrid.uniform(src_shapes, small, small_pad,
+                                    device=inputs.device)
+            return self.normalize(grid.warp(inputs), small)
+        out = inputs.new_zeros(inputs.shape[:2] + small_pad)
+        for i, ((hs, ws), (h, w)) in enumerate(zip(src_shapes, small)):
+            # antialiased bilinear: a triangle filter as wide as the
+            # reduction, on the same pixel-centre geometry as the grid
+            out[i, :, :h, :w] = F.interpolate(
+                inputs[i:i + 1, :, :hs, :ws], size=(h, w), mode='bilinear',
+                align_corners=False, antialias=True)[0]
+        return self.normalize(out, small)
 
     def zoom(self, inputs: Tensor, samples: List[DetDataSample],
              training: bool) -> Tensor:
         """Warp the source batch onto the canvas and update the samples.
 
         Args:
-            inputs: ``(B, C, H, W)`` normalised, padded source batch.
+            inputs: ``(B, C, H, W)`` raw (un-normalised), padded source
+                batch.
             samples: their data samples (updated in place).
             training: whether GT boxes move to the canvas and the zoom
                 ratios for the loss are kept.
@@ -182,8 +259,8 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
         grid = ZoomGrid.from_offsets(offsets, src_shapes, canvas_shapes,
                                      out_pad_shape=canvas_pad)
         kept = ZoomGrid(grid.grid.detach(), src_shapes, canvas_shapes)
-        canvas = (grid if self.detection_grad else kept).warp(
-            inputs, padding_value=self.pad_value)
+        canvas = self.normalize((grid if self.detection_grad else kept).warp(
+            inputs, padding_value=self.pad_value), canvas_shapes)
         if training:
             self._zoom_instances(grid, samples)
         for i, sample in enumerate(samples):
