@@ -22,6 +22,6 @@ model = dict(data_preprocessor=dict(
 custom_hooks = [dict(type='BoxWarpHook')]
 train_dataloader = dict(dataset=dict(pipeline=_base_.zoom_train_pipeline))
 val_dataloader = dict(dataset=dict(pipeline=_base_.zoom_test_pipeline))
-test_dataloader = val_dataloader
+test_dataloader = dict(dataset=dict(pipeline=_base_.zoom_test_pipeline))
 optim_wrapper = dict(paramwise_cfg=dict(custom_keys={
     'data_preprocessor.offset_net': dict(lr_mult=0.1)}))

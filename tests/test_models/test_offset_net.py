@@ -75,3 +75,64 @@ def test_narrow_network(stride):
 def test_bad_width_names_the_argument():
     with pytest.raises(ValueError, match='base_channels'):
         build(base_channels=0)
+
+
+def _non_zero(net):
+    torch.nn.init.normal_(net.offset_conv.weight, std=0.1)
+    torch.nn.init.normal_(net.offset_conv.bias, std=0.1)
+    return net
+
+
+def test_separable_field_varies_along_its_own_axis_only():
+    torch.manual_seed(0)
+    net = _non_zero(build(base_channels=8, separable=True))
+    out = net(torch.rand(2, 3, 64, 96))
+    du, dv = out[:, 0], out[:, 1]
+    # du is a function of x alone, dv of y alone, and not constant
+    assert torch.equal(du, du[:, :1].expand_as(du))
+    assert torch.equal(dv, dv[:, :, :1].expand_as(dv))
+    assert du.std() > 0 and dv.std() > 0
+    free = net.__class__(base_channels=8)
+    free.load_state_dict(net.state_dict())
+    raw = free(torch.rand(2, 3, 64, 96))
+    assert not torch.equal(raw[:, 0], raw[:, 0, :1].expand_as(raw[:, 0]))
+
+
+def test_gaussian_blur_matches_a_brute_force_reference():
+    from zoomdet_mm.models.offset_net import gaussian_blur
+    torch.manual_seed(0)
+    field = torch.randn(2, 2, 9, 13, dtype=torch.float64)
+    sigma = 1.3
+    out = gaussian_blur(field, sigma)
+    radius = 4
+    offsets = torch.arange(-radius, radius + 1, dtype=torch.float64)
+    weight = torch.exp(-0.5 * (offsets / sigma)**2)
+    want = torch.zeros_like(field)
+    for i in range(9):
+        for j in range(13):
+            total = 0.0
+            for a, wa in zip(offsets.long(), weight):
+                for b, wb in zip(offsets.long(), weight):
+                    y = min(max(i + a, 0), 8)  # the border replicated
+                    x = min(max(j + b, 0), 12)
+                    want[..., i, j] += wa * wb * field[..., y, x]
+                    total += wa * wb
+            want[..., i, j] /= total
+    torch.testing.assert_close(out, want)
+    constant = torch.full((1, 2, 5, 7), 0.3, dtype=torch.float64)
+    torch.testing.assert_close(gaussian_blur(constant, 2.0), constant)
+
+
+def test_smoothing_blurs_the_output():
+    torch.manual_seed(0)
+    net = _non_zero(build(base_channels=8))
+    smooth = build(base_channels=8, smoothing=1.5)
+    smooth.load_state_dict(net.state_dict())
+    image = torch.rand(1, 3, 128, 128)
+    rough, soft = net(image), smooth(image)
+    assert soft.shape == rough.shape
+    # neighbouring cells differ less
+    assert soft.diff(dim=-1).abs().mean() < 0.5 * rough.diff(
+        dim=-1).abs().mean()
+    with pytest.raises(ValueError, match='smoothing'):
+        build(smoothing=-1.0)

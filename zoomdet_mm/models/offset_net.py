@@ -1,4 +1,5 @@
 """OffsetNet: predicts where to magnify (paper sec. 3.2, 4.1)."""
+import math
 from typing import List, Optional
 
 import torch
@@ -40,6 +41,16 @@ class OffsetNet(BaseModule):
         head_channels: channels of the upsampling head's first block (they
             halve per block, down to 16).
         norm_cfg: normalisation of the ResNet and the head.
+        smoothing: standard deviation, in output cells, of a Gaussian blur
+            of the offsets (0: none). It sets how smooth the field is
+            independently of how fine the input is: a field that varies
+            within an object's extent shears it, and no axis-aligned box
+            then fits it.
+        separable: ``du`` is averaged over the rows and ``dv`` over the
+            columns, so ``u`` depends on ``x`` only and ``v`` on ``y`` only:
+            rows and columns are zoomed, axis-aligned boxes map to
+            axis-aligned boxes, and nothing is sheared. (Padded rows and
+            columns of a mixed-size batch take part in the averages.)
         pretrained: a local checkpoint of the ResNet (e.g. torchvision's
             ImageNet weights), loaded by ``init_weights``, never at build.
         init_cfg: mmengine initialisation config of the whole module.
@@ -52,6 +63,8 @@ class OffsetNet(BaseModule):
                  base_channels: int = 64,
                  head_channels: int = 64,
                  norm_cfg: dict = dict(type='BN', requires_grad=True),
+                 smoothing: float = 0.0,
+                 separable: bool = False,
                  pretrained: Optional[str] = None,
                  init_cfg: Optional[dict] = None) -> None:
         super().__init__(init_cfg=init_cfg)
@@ -64,7 +77,12 @@ class OffsetNet(BaseModule):
         if out_stride not in (8, 4, 2, 1):
             raise ValueError('OffsetNet out_stride must be 8, 4, 2 or 1, '
                              f'got {out_stride}')
+        if smoothing < 0:
+            raise ValueError(f'OffsetNet smoothing must be >= 0, got '
+                             f'{smoothing}')
         self.out_stride = out_stride
+        self.smoothing = float(smoothing)
+        self.separable = separable
         self.backbone = ResNet(
             depth=depth,
             in_channels=in_channels,
@@ -116,4 +134,32 @@ class OffsetNet(BaseModule):
             if i == 0:
                 x = torch.cat([x, feats[0]], dim=1)
             x = block(x)
-        return self.offset_conv(x)
+        offsets = self.offset_conv(x)
+        if self.separable:
+            offsets = torch.cat([
+                offsets[:, :1].mean(dim=2, keepdim=True).expand_as(
+                    offsets[:, :1]),
+                offsets[:, 1:].mean(dim=3, keepdim=True).expand_as(
+                    offsets[:, 1:])], dim=1)
+        if self.smoothing > 0:
+            offsets = gaussian_blur(offsets, self.smoothing)
+        return offsets
+
+
+def gaussian_blur(field: Tensor, sigma: float) -> Tensor:
+    """``(B, C, h, w)`` -> the same, blurred per channel by a separable
+    Gaussian of standard deviation ``sigma`` cells (kernel radius
+    ``3 sigma``), the border replicated so a constant field stays
+    constant."""
+    radius = max(1, int(math.ceil(3 * sigma)))
+    x = torch.arange(-radius, radius + 1, dtype=field.dtype,
+                     device=field.device)
+    kernel = torch.exp(-0.5 * (x / sigma)**2)
+    kernel = kernel / kernel.sum()
+    c = field.shape[1]
+    field = F.pad(field, (radius, radius, 0, 0), mode='replicate')
+    field = F.conv2d(field, kernel.view(1, 1, 1, -1).expand(c, 1, 1, -1),
+                     groups=c)
+    field = F.pad(field, (0, 0, radius, radius), mode='replicate')
+    return F.conv2d(field, kernel.view(1, 1, -1, 1).expand(c, 1, -1, 1),
+                    groups=c)
