@@ -1,29 +1,54 @@
-"""Uniform vs ZoomDet on the synthetic drone dataset, through mmdet's Runner.
+"""The synthetic drone benchmark: uniform vs ZoomDet, through mmdet's Runner.
 
-For every seed, every method (a row: a config) is trained from scratch for
-the same number of iterations with the same seed, canvas, batch and data
-order, then evaluated on the val split with ``CocoMetric`` and
-``ZoomRatioMetric``. Writes, under ``--out``:
+Every row (a config) is trained from scratch with the same seed, canvas,
+batch and data order, starting from the same initial detector (the zoom
+modules draw from a random stream of their own), and is scored once, at the
+end, by ``CocoMetric`` and ``ZoomRatioMetric`` on the held-out **test**
+split. Choices are made on val (``--split val``); the test split is for
+reporting only.
 
-- ``results.json``: every setting needed to reproduce the runs, every run's
-  metrics and seconds per iteration, and per-method mean / std / min / max;
-- ``results.md``: the same as tables;
-- ``pictures/*.png`` (``--pictures N``): for N val frames, a crop around
-  their densest cluster with the GT and both models' predictions, the
-  zoomed canvas with the warped GT, and the offset field;
-- ``<method>_seed<S>/``: each run's mmengine work dir (log, config dump,
-  final checkpoint), so ``tools/test.py`` can re-evaluate it.
+Rows (:data:`METHODS`):
 
-Rows are the entries of :data:`METHODS`; ``--method NAME=CONFIG`` adds one
-(e.g. a saliency-based baseline) without touching this file.
+- ``uniform``: mmdet's plain ``Resize`` of each frame to the canvas;
+- ``uniform-matched``: the same, given as many more iterations as a ZoomDet
+  training step measurably costs more: before training, the two configs'
+  train steps (data loading included) are timed on real batches in
+  alternating order (A B B A ...), and the ratio of the medians scales the
+  iterations (``compute_match.json``);
+- ``zoomdet``: the learned zoom, the same canvas sampled from the full frame;
+- ``random-warp``: the control of the learned zoom: random smooth warps in
+  training (boxes moved by the same transform), the identity at test. What
+  ZoomDet adds beyond it is the magnification's, not the augmentation's;
+- ``uniform-hires`` (not run by default: 4x the pixels): the uniform
+  detector on a 2x canvas, the reference of what the zoom should recover.
+
+After training, every row's cost is measured on its final checkpoint, in
+one run, in alternating order (``cost.json``): FLOPs, and inference
+milliseconds per test image end to end as a user meets them (JPEG decode,
+pipeline, model, and for ZoomDet the zoom and the unwarp).
+
+The benchmark is resumable: each (row, seed) run writes ``result.json``
+into its work dir, and a later call with the same settings reuses it, so
+seeds or rows can be added one call at a time. Writes, under ``--out``:
+``results.json`` (every setting, run, cost and mean / std / min / max per
+row), ``results.md``, ``pictures/*.png`` (``--pictures N``: per test frame,
+the GT and every row's predictions on the densest cluster, and every
+zooming row's canvas with the warped GT and its magnification map), and the
+runs' mmengine work dirs (log, config dump, final checkpoint).
 
 Examples::
 
-    python tools/synthetic_benchmark.py --seeds 0 1 --iters 800 \\
-        --out outputs/benchmark
-    python tools/demo.py    # one seed, 600 iterations, pictures (make demo)
+    python tools/synthetic_benchmark.py                      # make benchmark
+    python tools/synthetic_benchmark.py --seeds 0 1 2 3      # one more seed
+    python tools/synthetic_benchmark.py --methods uniform-hires
+    python tools/synthetic_benchmark.py --split val --seeds 0 \\
+        --methods zoomdet --out outputs/ablation/smooth \\
+        --cfg-options model.data_preprocessor.offset_net.smoothing=1.0
+    python tools/demo.py    # one seed, two rows, pictures (make demo)
 """
 import argparse
+import copy
+import hashlib
 import json
 import os
 import os.path as osp
@@ -31,45 +56,77 @@ import platform
 import statistics
 import sys
 import time
-from typing import Dict, List, Optional, Sequence, Tuple
+from dataclasses import dataclass
+from typing import Callable, Dict, List, Optional, Sequence, Tuple, Union
 
 import cv2
 import numpy as np
 import torch
 from mmengine.config import Config, DictAction
 from mmengine.dataset import pseudo_collate
-from mmengine.runner import Runner
+from mmengine.optim import build_optim_wrapper
+from mmengine.registry import init_default_scope
+from mmengine.runner import Runner, load_checkpoint
 
 import zoomdet_mm
+from mmdet.registry import DATASETS, MODELS
+from zoomdet_mm.apis import count_flops, time_round_robin
 from zoomdet_mm.datasets import SyntheticDroneSpec, make_synthetic_drone
+from zoomdet_mm.models import ZoomDetDataPreprocessor
 from zoomdet_mm.structures import ZoomGrid
-from zoomdet_mm.visualization import (colorize, crop, densest_window,
-                                     draw_boxes, side_by_side)
-from zoomdet_mm.visualization.panels import displacement_map, tensor_to_image
+from zoomdet_mm.visualization import (crop, densest_window, draw_boxes,
+                                     heat_map_with_bar, panel_grid)
+from zoomdet_mm.visualization.panels import tensor_to_image
 
 ROOT = osp.dirname(osp.dirname(osp.abspath(__file__)))
 CONFIGS = osp.join(ROOT, 'configs', 'synthetic')
-#: The rows of the comparison, in table order: name -> (config file,
-#: iterations as a multiple of ``--iters``). ``uniform-long`` is the uniform
-#: baseline given 25 % more iterations, about ZoomDet's extra time per step
-#: on 2 CPU cores (10-25 %): the compute-matched baseline (the goal check
-#: prints the measured time ratio).
-METHODS: Dict[str, Tuple[str, float]] = {
-    'uniform': (osp.join(
-        CONFIGS, 'fcos_r18-slim_uniform_512x384_synthetic-drone.py'), 1.0),
-    'zoomdet': (osp.join(
-        CONFIGS, 'fcos_r18-slim_zoomdet_512x384_synthetic-drone.py'), 1.0),
-    'uniform-long': (osp.join(
-        CONFIGS, 'fcos_r18-slim_uniform_512x384_synthetic-drone.py'), 1.25),
+
+
+@dataclass(frozen=True)
+class Row:
+    """A row of the comparison.
+
+    Args:
+        config: its config file.
+        iters: its iterations as a multiple of ``--iters``, or
+            ``'matched'``: ``--iters`` times the measured ZoomDet / uniform
+            train-step time ratio.
+        canvas: its canvas as a multiple of ``--canvas``.
+    """
+    config: str
+    iters: Union[float, str] = 1.0
+    canvas: float = 1.0
+
+
+def _config(name: str) -> str:
+    return osp.join(CONFIGS, f'fcos_r18-slim_{name}_synthetic-drone.py')
+
+
+#: The rows, in table order.
+METHODS: Dict[str, Row] = {
+    'uniform': Row(_config('uniform_512x384')),
+    'uniform-matched': Row(_config('uniform_512x384'), iters='matched'),
+    'zoomdet': Row(_config('zoomdet_512x384')),
+    'random-warp': Row(_config('random-warp_512x384')),
+    'uniform-hires': Row(_config('uniform_1024x768'), canvas=2.0),
 }
+#: What ``make benchmark`` runs (``uniform-hires`` costs about as much as
+#: the other rows together: ``--methods uniform-hires`` adds it).
+DEFAULT_METHODS = ('uniform', 'uniform-matched', 'zoomdet', 'random-warp')
+#: The row timed against ``uniform`` for ``uniform-matched``.
+MATCHED_TO = 'zoomdet'
 #: Reported columns: (name, key in the Runner's metrics, scale).
 COLUMNS: Tuple[Tuple[str, str, float], ...] = (
     ('AP', 'coco/bbox_mAP', 100.0), ('AP50', 'coco/bbox_mAP_50', 100.0),
-    ('AP_s', 'coco/bbox_mAP_s', 100.0), ('AP_m', 'coco/bbox_mAP_m', 100.0),
-    ('ZR_s', 'zoom/ZR_s', 1.0), ('ZR_m', 'zoom/ZR_m', 1.0))
+    ('AP75', 'coco/bbox_mAP_75', 100.0), ('AP_s', 'coco/bbox_mAP_s', 100.0),
+    ('AP_m', 'coco/bbox_mAP_m', 100.0), ('ZR_s', 'zoom/ZR_s', 1.0),
+    ('ZR_m', 'zoom/ZR_m', 1.0))
 WARMUP_ITERS = 50
 #: Iterations left out of the seconds-per-iteration median (start-up).
 TIMING_SKIP = 10
+#: Bumped when a run's protocol changes: older result.json files are
+#: then trained again instead of reused.
+PROTOCOL_VERSION = 2
 
 
 class Clock:
@@ -78,11 +135,8 @@ class Clock:
     def __init__(self) -> None:
         self.start = time.time()
 
-    def elapsed(self) -> float:
-        return time.time() - self.start
-
     def __call__(self, message: str) -> None:
-        minutes, seconds = divmod(int(self.elapsed()), 60)
+        minutes, seconds = divmod(int(time.time() - self.start), 60)
         print(f'[{minutes:02d}:{seconds:02d}] {message}', flush=True)
 
 
@@ -90,10 +144,8 @@ class Clock:
 # configs
 # ----------------------------------------------------------------------
 def _pipelines(cfg: Config) -> List[list]:
-    out = []
-    for key in ('train_dataloader', 'val_dataloader', 'test_dataloader'):
-        out.append(cfg[key].dataset.pipeline)
-    return out
+    return [cfg[key].dataset.pipeline for key in (
+        'train_dataloader', 'val_dataloader', 'test_dataloader')]
 
 
 def set_canvas(cfg: Config, canvas: Tuple[int, int],
@@ -108,13 +160,24 @@ def set_canvas(cfg: Config, canvas: Tuple[int, int],
                 transform['max_source_scale'] = tuple(source)
 
 
+def set_split(cfg: Config, split: str) -> None:
+    """Score on ``split``: the config's test split, or its val split (the
+    val dataloader and evaluator become the test ones)."""
+    if split == 'val':
+        cfg.test_dataloader = copy.deepcopy(cfg.val_dataloader)
+        cfg.test_evaluator = copy.deepcopy(cfg.val_evaluator)
+    ann = cfg.test_dataloader.dataset.ann_file
+    if not ann.endswith(f'{split}.json'):
+        raise ValueError(f'the config scores {ann}, not the {split} split: '
+                         'inherit configs/synthetic/_base_/synthetic_drone.py')
+
+
 def set_schedule(cfg: Config, iters: int, seed: int, work_dir: str,
                  log_interval: int) -> None:
     """``iters`` training iterations (the config's warm-up and cosine decay,
     stretched to them), no validation during training (the benchmark tests
-    once, at the end, with the config's val settings as its test settings),
-    one checkpoint at the end, ``seed`` for weights, data order and
-    augmentation."""
+    once, at the end), one checkpoint at the end, ``seed`` for weights, data
+    order and augmentation."""
     if iters < 1:
         raise ValueError(f'--iters must be >= 1, got {iters}')
     kinds = [s['type'] for s in cfg.param_scheduler]
@@ -141,10 +204,10 @@ def set_schedule(cfg: Config, iters: int, seed: int, work_dir: str,
 
 def load_config(config: str, data_root: str, canvas: Tuple[int, int],
                 source: Tuple[int, int], iters: int, seed: int,
-                work_dir: str, log_interval: int,
+                work_dir: str, log_interval: int = 50, split: str = 'test',
                 options: Optional[dict] = None) -> Config:
-    """A method's config, with the benchmark's data, canvas and schedule,
-    then ``options`` (``--cfg-options``) on top."""
+    """A row's config, with the benchmark's data, canvas, split and
+    schedule, then ``options`` (``--cfg-options``) on top."""
     # the configs read their data root from this variable when parsed
     saved = os.environ.get('SYNTHETIC_DRONE_ROOT')
     os.environ['SYNTHETIC_DRONE_ROOT'] = data_root.rstrip('/') + '/'
@@ -156,10 +219,18 @@ def load_config(config: str, data_root: str, canvas: Tuple[int, int],
         else:
             os.environ['SYNTHETIC_DRONE_ROOT'] = saved
     set_canvas(cfg, canvas, source)
+    set_split(cfg, split)
     set_schedule(cfg, iters, seed, work_dir, log_interval)
     if options:
         cfg.merge_from_dict(options)
     return cfg
+
+
+def run_key(cfg: Config, data: dict) -> str:
+    """What a run's result depends on: its whole config and the data."""
+    text = json.dumps(dict(protocol=PROTOCOL_VERSION, config=cfg.pretty_text,
+                           data=data), sort_keys=True)
+    return hashlib.sha1(text.encode()).hexdigest()
 
 
 # ----------------------------------------------------------------------
@@ -173,25 +244,39 @@ def seconds_per_iter(runner: Runner) -> float:
     return float(np.median(times))
 
 
-def run_one(name: str, cfg: Config, clock: Clock) -> Tuple[dict, Runner]:
-    """Train and test one config; its metrics and its (trained) Runner."""
+def run_one(name: str, cfg: Config, key: str, clock: Clock) -> dict:
+    """Train and test one config, or reuse its finished run (same key)."""
+    path = osp.join(cfg.work_dir, 'result.json')
+    if osp.isfile(path):
+        with open(path) as f:
+            done = json.load(f)
+        if done.get('key') == key:
+            clock(f'{name} seed {done["seed"]}: reusing {path}')
+            return done
+        clock(f'{name}: {path} has other settings; training again')
     runner = Runner.from_cfg(cfg)
     clock(f'training {name} (seed {cfg.randomness.seed}): '
           f'{cfg.train_cfg.max_iters} iterations, work dir {cfg.work_dir}')
     start = time.time()
     runner.train()
     train_s = time.time() - start
-    clock(f'testing {name} on the val split')
+    split = osp.basename(cfg.test_dataloader.dataset.ann_file)[:-5]
+    clock(f'testing {name} on the {split} split')
     metrics = runner.test()
-    row = dict(method=name, seed=cfg.randomness.seed,
+    row = dict(method=name, seed=cfg.randomness.seed, split=split,
                iters=cfg.train_cfg.max_iters,
                warmup_iters=cfg.param_scheduler[0]['end'],
                s_per_iter=seconds_per_iter(runner), train_s=train_s,
-               metrics={k: float(v) for k, v in metrics.items()})
+               metrics={k: float(v) for k, v in metrics.items()},
+               checkpoint=osp.join(cfg.work_dir,
+                                   f'iter_{cfg.train_cfg.max_iters}.pth'),
+               key=key)
+    with open(path, 'w') as f:
+        json.dump(row, f, indent=2)
     clock(f'{name} seed {row["seed"]}: ' + ', '.join(
-        f'{c} {_value(row, key, scale):.2f}' for c, key, scale in COLUMNS)
+        f'{c} {_value(row, k, s):.2f}' for c, k, s in COLUMNS)
         + f', {row["s_per_iter"]:.2f} s/iter')
-    return row, runner
+    return row
 
 
 def _value(row: dict, key: str, scale: float) -> float:
@@ -200,10 +285,104 @@ def _value(row: dict, key: str, scale: float) -> float:
 
 
 # ----------------------------------------------------------------------
+# cost: train-step ratio before training, FLOPs and latency after
+# ----------------------------------------------------------------------
+def build_model(cfg: Config, checkpoint: Optional[str] = None):
+    """The config's detector (initialised, or loaded from ``checkpoint``),
+    with the box-warp hook attached where it zooms."""
+    init_default_scope(cfg.get('default_scope', 'mmdet'))
+    model = MODELS.build(cfg.model)
+    model.init_weights()
+    if checkpoint is not None:
+        load_checkpoint(model, checkpoint, map_location='cpu',
+                        logger='silent')
+    if isinstance(model.data_preprocessor, ZoomDetDataPreprocessor):
+        zoomdet_mm.attach(model)
+    return model
+
+
+def train_step(cfg: Config) -> Callable[[], None]:
+    """One training iteration of the config as the Runner runs it: the next
+    batch from its train dataloader, then ``train_step`` with its optimiser."""
+    model = build_model(cfg).train()
+    optim = build_optim_wrapper(model, cfg.optim_wrapper)
+    batches = iter(Runner.build_dataloader(cfg.train_dataloader,
+                                           seed=cfg.randomness.seed))
+
+    def step() -> None:
+        model.train_step(next(batches), optim)
+
+    return step
+
+
+def measure_train_ratio(cfgs: Dict[str, Config], steps: int, warmup: int,
+                        clock: Clock) -> Dict[str, float]:
+    """Median train-step seconds of each config, timed in alternating
+    order, and ``ratio`` = second / first."""
+    names = list(cfgs)
+    clock(f'timing train steps of {names}, alternating, {steps} each')
+    times = time_round_robin({n: train_step(c) for n, c in cfgs.items()},
+                             steps, warmup=warmup)
+    out = {f'{n}_s': times[n] for n in names}
+    out['ratio'] = times[names[1]] / times[names[0]]
+    clock('train step: ' + ', '.join(f'{n} {times[n]:.3f} s' for n in names)
+          + f', ratio {out["ratio"]:.3f}')
+    return out
+
+
+def measure_cost(cfgs: Dict[str, Config], checkpoints: Dict[str, str],
+                 images: int, clock: Clock) -> Dict[str, dict]:
+    """Per row: FLOPs and parameters on the first test image, and median
+    inference ms per test image end to end (decode, pipeline, model,
+    unwarp), the rows taking turns image by image, alternating order."""
+    models, datasets, out = {}, {}, {}
+    for name, cfg in cfgs.items():
+        models[name] = build_model(cfg, checkpoints[name]).eval()
+        datasets[name] = DATASETS.build(cfg.test_dataloader.dataset)
+        with torch.no_grad():
+            out[name] = count_flops(models[name],
+                                    pseudo_collate([datasets[name][0]]))
+    count = min(images, *(len(d) for d in datasets.values()))
+
+    def infer(name: str) -> Callable[[], None]:
+        position = [0]
+
+        def step() -> None:
+            item = datasets[name][position[0] % count]
+            position[0] += 1
+            models[name].test_step(pseudo_collate([item]))
+
+        return step
+
+    clock(f'timing inference of {list(cfgs)} on {count} test images')
+    with torch.no_grad():
+        seconds = time_round_robin({n: infer(n) for n in cfgs}, count)
+    for name in cfgs:
+        out[name]['ms_per_image'] = 1000 * seconds[name]
+    return out
+
+
+def cached(path: str, key: str, compute: Callable[[], dict]) -> dict:
+    """``compute()``, stored in ``path`` with ``key``; reused while the key
+    is the same."""
+    if osp.isfile(path):
+        with open(path) as f:
+            stored = json.load(f)
+        if stored.get('key') == key:
+            return stored['value']
+    value = compute()
+    with open(path, 'w') as f:
+        json.dump(dict(key=key, value=value), f, indent=2)
+    return value
+
+
+# ----------------------------------------------------------------------
 # summary
 # ----------------------------------------------------------------------
-def summarize(rows: Sequence[dict], methods: Sequence[str]) -> dict:
-    """Per method and column: mean, std (0 for one seed), min, max."""
+def summarize(rows: Sequence[dict], methods: Sequence[str],
+              cost: Optional[Dict[str, dict]] = None) -> dict:
+    """Per method and column: mean, std (0 for one seed), min, max; and
+    the row's cost where measured."""
     summary = {}
     for method in methods:
         mine = [r for r in rows if r['method'] == method]
@@ -218,56 +397,85 @@ def summarize(rows: Sequence[dict], methods: Sequence[str]) -> dict:
                     min=min(v), max=max(v))
             for c, v in columns.items()}
         summary[method]['seeds'] = [r['seed'] for r in mine]
+        summary[method]['iters'] = mine[0]['iters']
+        if cost and method in cost:
+            summary[method]['cost'] = cost[method]
     return summary
 
 
-def goal_check(summary: dict) -> List[str]:
-    """The issue's goals for ZoomDet against the uniform row."""
-    if 'uniform' not in summary or 'zoomdet' not in summary:
+#: The issue's goals for ZoomDet: (text, row compared with (None: an
+#: absolute bound), column, bound, whether ``>=``).
+GOALS = (
+    ('AP_s vs uniform-matched', 'uniform-matched', 'AP_s', 4.0, True),
+    ('AP vs uniform-matched', 'uniform-matched', 'AP', 2.0, True),
+    ('AP_s vs random-warp', 'random-warp', 'AP_s', 3.0, True),
+    ('AP75 vs uniform', 'uniform', 'AP75', 0.0, True),
+    ('AP_m vs uniform', 'uniform', 'AP_m', -2.0, True),
+    ('ZR_s', None, 'ZR_s', 1.5, True),
+)
+
+
+def goal_check(summary: dict, train_ratio: Optional[float] = None
+               ) -> List[str]:
+    """One line per goal that the measured rows can decide."""
+    if 'zoomdet' not in summary:
         return []
-    uni, zoom = summary['uniform'], summary['zoomdet']
-    gain_s = zoom['AP_s']['mean'] - uni['AP_s']['mean']
-    gain = zoom['AP']['mean'] - uni['AP']['mean']
-    zr_s = zoom['ZR_s']['mean']
-    lines = [
-        f'AP_s gain {gain_s:+.2f} (goal >= +3.00): '
-        f'{"met" if gain_s >= 3 else "not met"}',
-        f'AP gain {gain:+.2f} (goal >= 0): '
-        f'{"met" if gain >= 0 else "not met"}',
-        f'ZR_s {zr_s:.3f} (goal > 1.30): '
-        f'{"met" if zr_s > 1.3 else "not met"}',
-    ]
-    if 'uniform-long' in summary:
-        more = summary['uniform-long']
-        factor = METHODS['uniform-long'][1]
-        lines.append(
-            f"against uniform-long ({factor}x the iterations, "
-            f"{more['s/iter']['mean'] * factor / zoom['s/iter']['mean']:.2f}"
-            f"x ZoomDet's training time): AP_s "
-            f"{zoom['AP_s']['mean'] - more['AP_s']['mean']:+.2f}, AP "
-            f"{zoom['AP']['mean'] - more['AP']['mean']:+.2f}")
+    zoom, lines = summary['zoomdet'], []
+    for text, other, column, bound, at_least in GOALS:
+        if other is not None and other not in summary:
+            continue
+        value = zoom[column]['mean'] - (
+            summary[other][column]['mean'] if other else 0.0)
+        met = value >= bound if at_least else value <= bound
+        sign = '+' if other else ''
+        lines.append(f'{text}: {value:{sign}.2f} (goal >= {bound:{sign}.2f})'
+                     f': {"met" if met else "NOT met"}')
+    if train_ratio is not None:
+        lines.append(f'train-step ratio zoomdet / uniform: {train_ratio:.3f}'
+                     f' (goal <= 1.15): '
+                     f'{"met" if train_ratio <= 1.15 else "NOT met"}')
+    cost = {m: s['cost'] for m, s in summary.items() if 'cost' in s}
+    if 'uniform' in cost and 'zoomdet' in cost:
+        ratio = (cost['zoomdet']['ms_per_image']
+                 / cost['uniform']['ms_per_image'])
+        lines.append(f'inference ratio zoomdet / uniform (end to end): '
+                     f'{ratio:.3f} (goal <= 1.20): '
+                     f'{"met" if ratio <= 1.2 else "NOT met"}')
     return lines
+
+
+def _cost_cells(columns: dict) -> List[str]:
+    cost = columns.get('cost')
+    if cost is None:
+        return ['', '']
+    return [f"{cost['flops'] / 1e9:.2f}", f"{cost['ms_per_image']:.0f}"]
 
 
 def markdown(summary: dict, rows: Sequence[dict], settings: dict) -> str:
     names = [c for c, _, _ in COLUMNS] + ['s/iter']
-    lines = ['# Synthetic drone benchmark: uniform vs ZoomDet', '',
+    split = settings['split']
+    lines = [f'# Synthetic drone benchmark, scored on the {split} split', '',
              f"{len(settings['seeds'])} seed(s) {settings['seeds']}, "
-             f"{settings['iters']} iterations (x the row's factor, see "
-             "Settings) of batch "
+             f"{settings['iters']} iterations (x the row's factor) of batch "
              f"{settings['batch_size']}, canvas {settings['canvas']} from "
              f"frames {settings['frame_size']}; machine: "
              f"{settings['machine']}.", '',
-             'Mean ± std over seeds (std 0 for one seed); AP in points.', '',
-             '| method | ' + ' | '.join(names) + ' |',
-             '|---' * (len(names) + 1) + '|']
+             'Mean ± std over seeds (std 0 for one seed); AP in points. '
+             'GFLOPs and ms/image (end to end: decode, pipeline, model, '
+             'unwarp; the rows alternating) are measured on the first '
+             "seed's checkpoints.", '',
+             '| method | iters | ' + ' | '.join(names)
+             + ' | GFLOPs | ms/image |',
+             '|---' * (len(names) + 4) + '|']
     for method, columns in summary.items():
         cells = [f"{columns[c]['mean']:.2f} ± {columns[c]['std']:.2f}"
                  for c in names]
-        lines.append(f'| {method} | ' + ' | '.join(cells) + ' |')
-    lines += ['', *[f'- {g}' for g in goal_check(summary)], '',
-              '## Runs', '', '| method | seed | ' + ' | '.join(names) + ' |',
-              '|---' * (len(names) + 2) + '|']
+        lines.append(f"| {method} | {columns['iters']} | "
+                     + ' | '.join(cells + _cost_cells(columns)) + ' |')
+    lines += ['', *[f'- {g}' for g in goal_check(
+        summary, (settings.get('train_step') or {}).get('ratio'))], '',
+        '## Runs', '', '| method | seed | ' + ' | '.join(names) + ' |',
+        '|---' * (len(names) + 2) + '|']
     for r in rows:
         cells = [f'{_value(r, key, scale):.2f}' for _, key, scale in COLUMNS]
         cells.append(f"{r['s_per_iter']:.3f}")
@@ -280,41 +488,41 @@ def markdown(summary: dict, rows: Sequence[dict], settings: dict) -> str:
 
 def console_table(summary: dict) -> str:
     names = [c for c, _, _ in COLUMNS] + ['s/iter']
-    head = f'{"method":10s}' + ''.join(f'{n:>14s}' for n in names)
+    head = f'{"method":16s}' + ''.join(f'{n:>13s}' for n in names)
     lines = [head, '-' * len(head)]
     for method, columns in summary.items():
         cells = ''.join(
-            f"{columns[c]['mean']:8.2f}±{columns[c]['std']:<5.2f}"
+            f"{columns[c]['mean']:7.2f}±{columns[c]['std']:<5.2f}"
             for c in names)
-        lines.append(f'{method:10s}{cells}')
+        lines.append(f'{method:16s}{cells}')
     return '\n'.join(lines)
 
 
 # ----------------------------------------------------------------------
 # pictures
 # ----------------------------------------------------------------------
-def predict(runner: Runner, index: int):
-    """The model's output sample for val frame ``index`` (boxes in
-    original-image pixels; ZoomDet's keeps its ``zoom_grid``) and the
-    ``(C, H, W)`` image its test pipeline gave (ZoomDet's: the source)."""
-    item = runner.test_dataloader.dataset[index]
-    runner.model.eval()
-    with torch.no_grad():
-        sample = runner.model.test_step(pseudo_collate([item]))[0]
-    return sample, item['inputs']
+#: (w, h) of a panel: readable at screen size, 3 to a row.
+PICTURE_CELL = (480, 360)
 
 
-def draw_pictures(runners: Dict[str, Runner], out_dir: str, count: int,
+def draw_pictures(models: Dict[str, Tuple[torch.nn.Module, object]],
+                  out_dir: str, count: int, split: str,
                   score_thr: float = 0.3) -> List[str]:
-    """PNGs of ``count`` val frames; their paths."""
+    """PNGs of the first ``count`` frames of the scored split, one grid
+    each: the GT and every row's predictions (score >= ``score_thr``) on a
+    2x crop of the densest cluster, then per zooming row its canvas with
+    the warped GT and its magnification map; their paths."""
     os.makedirs(out_dir, exist_ok=True)
-    first = next(iter(runners.values()))
-    dataset = first.test_dataloader.dataset
+    first_dataset = next(iter(models.values()))[1]
     paths = []
-    for index in range(min(count, len(dataset))):
-        outputs = {n: predict(r, index) for n, r in runners.items()}
-        samples = {n: sample for n, (sample, _) in outputs.items()}
-        sample = next(iter(samples.values()))
+    for index in range(min(count, len(first_dataset))):
+        outputs = {}
+        for name, (model, dataset) in models.items():
+            item = dataset[index]
+            with torch.no_grad():
+                outputs[name] = (model.test_step(pseudo_collate([item]))[0],
+                                 item['inputs'])
+        sample = next(iter(outputs.values()))[0]
         image = cv2.imread(sample.img_path)
         gt = sample.gt_instances.bboxes
         gt = (gt.tensor if hasattr(gt, 'tensor') else gt).cpu().numpy()
@@ -322,32 +530,31 @@ def draw_pictures(runners: Dict[str, Runner], out_dir: str, count: int,
         scale = 2
         panels = [draw_boxes(*crop(image, gt, window, scale), (0, 255, 0))]
         titles = [f'GT ({len(gt)} objects), crop x{scale}']
-        for name, s in samples.items():
-            pred = s.pred_instances
-            keep = pred.scores >= score_thr
-            boxes = pred.bboxes[keep].cpu().numpy()
+        for name, (s, _) in outputs.items():
+            keep = s.pred_instances.scores >= score_thr
+            boxes = s.pred_instances.bboxes[keep].cpu().numpy()
             panels.append(draw_boxes(*crop(image, boxes, window, scale),
                                      (0, 128, 255)))
             titles.append(f'{name}: {int(keep.sum())} boxes >= {score_thr}')
-        zoomed = [(n, s) for n, s in samples.items() if 'zoom_grid' in s]
-        for name, s in zoomed[:1]:
+        for name, (s, pixels) in outputs.items():
+            if 'zoom_grid' not in s:
+                continue
             grid: ZoomGrid = s.zoom_grid
             sx, sy = s.metainfo['zoom_source_meta']['scale_factor']
-            pixels = outputs[name][1][None].float()
-            canvas = tensor_to_image(grid.warp(pixels.to(
+            canvas = tensor_to_image(grid.warp(pixels[None].float().to(
                 grid.grid.device))[0])
             warped = grid.to_zoomed([torch.from_numpy(
                 gt * [sx, sy, sx, sy]).float()])[0]
-            shift = displacement_map(grid)
             panels += [draw_boxes(canvas, warped, (0, 255, 0)),
-                       colorize(grid.pixel_magnification(0), vmax=4.0),
-                       colorize(shift, vmax=max(float(shift.max()), 1.0))]
-            titles += [f'{name} canvas + warped GT',
-                       'magnification (0..4x)',
-                       'offset field |shift| (source px)']
-        picture = side_by_side(panels, titles, height=384)
-        path = osp.join(out_dir, f'val_{index:03d}.png')
-        cv2.imwrite(path, picture)
+                       heat_map_with_bar(grid.pixel_magnification(0),
+                                         vmin=0.0, vmax=3.0,
+                                         label='magnification (x uniform)',
+                                         size=PICTURE_CELL)]
+            titles += [f'{name}: canvas + warped GT',
+                       f'{name}: magnification (0-3x)']
+        path = osp.join(out_dir, f'{split}_{index:03d}.png')
+        cv2.imwrite(path, panel_grid(panels, titles, columns=3,
+                                      cell=PICTURE_CELL))
         paths.append(path)
     return paths
 
@@ -362,25 +569,34 @@ def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
     parser.add_argument('--data', default='data/synthetic_drone',
                         help='dataset folder (generated when missing)')
     parser.add_argument('--data-seed', type=int, default=0)
-    parser.add_argument('--num-train', type=int, default=96)
-    parser.add_argument('--num-val', type=int, default=24)
+    spec = SyntheticDroneSpec()
+    parser.add_argument('--num-train', type=int, default=spec.num_train)
+    parser.add_argument('--num-val', type=int, default=spec.num_val)
+    parser.add_argument('--num-test', type=int, default=spec.num_test)
     parser.add_argument('--frame-size', type=int, nargs=2,
-                        default=(1536, 1152), metavar=('W', 'H'))
+                        default=(spec.width, spec.height), metavar=('W', 'H'))
     parser.add_argument('--canvas', type=int, nargs=2, default=(512, 384),
                         metavar=('W', 'H'), help='the detector input')
-    parser.add_argument('--seeds', type=int, nargs='+', default=[0, 1])
+    parser.add_argument('--split', choices=('test', 'val'), default='test',
+                        help='the split scored: test reports, val chooses')
+    parser.add_argument('--seeds', type=int, nargs='+', default=[0, 1, 2])
     parser.add_argument('--iters', type=int, default=800,
-                        help="iterations of a row with factor 1")
-    parser.add_argument('--methods', nargs='+', default=list(METHODS),
+                        help='iterations of a row with factor 1')
+    parser.add_argument('--methods', nargs='+', default=list(DEFAULT_METHODS),
                         help=f'rows to run, of {list(METHODS)} and --method')
     parser.add_argument('--method', action='append', default=[],
                         metavar='NAME=CONFIG', help='an extra row')
+    parser.add_argument('--timing-steps', type=int, default=16,
+                        help='timed train steps per config for '
+                        'uniform-matched (alternating)')
+    parser.add_argument('--timing-images', type=int, default=24,
+                        help='test images timed per row for ms/image')
     parser.add_argument('--pictures', type=int, default=3,
-                        help='val frames to draw (0: none)')
+                        help='frames to draw (0: none)')
     parser.add_argument('--log-interval', type=int, default=50)
     parser.add_argument('--cfg-options', nargs='+', action=DictAction,
                         default={}, help='key=value overrides of every '
-                        "method's config, as in mmdet's tools/train.py")
+                        "row's config, as in mmdet's tools/train.py")
     return parser.parse_args(argv)
 
 
@@ -393,7 +609,7 @@ def main(argv: Optional[Sequence[str]] = None,
         if not sep or not osp.isfile(config):
             raise SystemExit(f'--method needs NAME=CONFIG with an existing '
                              f'config file, got {item!r}')
-        methods[name] = (config, 1.0)
+        methods[name] = Row(config)
         if name not in args.methods:
             args.methods.append(name)
     unknown = [m for m in args.methods if m not in methods]
@@ -402,60 +618,100 @@ def main(argv: Optional[Sequence[str]] = None,
                          f'{list(methods)} or add one with --method '
                          'NAME=CONFIG')
     clock = Clock()
-    clock(f'{title}: {args.methods} x seeds {args.seeds}, '
-          f'{args.iters} iterations each, canvas {tuple(args.canvas)}')
-    spec = SyntheticDroneSpec(num_train=args.num_train,
-                              num_val=args.num_val,
+    clock(f'{title}: {args.methods} x seeds {args.seeds}, {args.iters} '
+          f'iterations, canvas {tuple(args.canvas)}, scored on the '
+          f'{args.split} split')
+    spec = SyntheticDroneSpec(num_train=args.num_train, num_val=args.num_val,
+                              num_test=args.num_test,
                               width=args.frame_size[0],
                               height=args.frame_size[1])
     manifest = make_synthetic_drone(args.data, seed=args.data_seed,
                                     spec=spec)
+    data = dict(folder=osp.abspath(args.data), seed=args.data_seed,
+                counts=manifest['counts'],
+                generator_version=manifest['generator_version'])
     clock(f'data ready in {args.data}')
     os.makedirs(args.out, exist_ok=True)
-    rows, runners = [], {}
-    batch_size = None
+
+    def config_of(method: str, seed: int, iters: int) -> Config:
+        row = methods[method]
+        canvas = tuple(int(round(c * row.canvas)) for c in args.canvas)
+        return load_config(row.config, args.data, canvas,
+                           tuple(args.frame_size), iters, seed,
+                           osp.join(args.out, f'{method}_seed{seed}'),
+                           args.log_interval, args.split, args.cfg_options)
+
+    train_step_cost = None
+    if any(methods[m].iters == 'matched' for m in args.methods):
+        pair = {n: config_of(n, args.seeds[0], args.iters)
+                for n in ('uniform', MATCHED_TO)}
+        train_step_cost = cached(
+            osp.join(args.out, 'compute_match.json'),
+            run_key(pair[MATCHED_TO], dict(uniform=run_key(
+                pair['uniform'], data), steps=args.timing_steps)),
+            lambda: measure_train_ratio(pair, args.timing_steps, 3, clock))
+
+    def iters_of(method: str) -> int:
+        factor = methods[method].iters
+        if factor == 'matched':
+            factor = train_step_cost['ratio']
+        return max(1, round(args.iters * factor))
+
+    rows, batch_size = [], None
+    final: Dict[str, Tuple[Config, str, str]] = {}
     for seed in args.seeds:
         for method in args.methods:
-            config, factor = methods[method]
-            cfg = load_config(config, args.data,
-                              tuple(args.canvas), tuple(args.frame_size),
-                              max(1, round(args.iters * factor)), seed,
-                              osp.join(args.out, f'{method}_seed{seed}'),
-                              args.log_interval, args.cfg_options)
+            cfg = config_of(method, seed, iters_of(method))
             batch_size = cfg.train_dataloader.batch_size
-            row, runner = run_one(method, cfg, clock)
+            key = run_key(cfg, data)
+            row = run_one(method, cfg, key, clock)
+            config = methods[method].config
             row['config'] = osp.relpath(config, ROOT) \
                 if config.startswith(ROOT) else config
             rows.append(row)
             if seed == args.seeds[0]:
-                runners[method] = runner
-    summary = summarize(rows, args.methods)
+                final[method] = (cfg, row['checkpoint'], key)
+    cost = None
+    if args.timing_images > 0:
+        cost = cached(
+            osp.join(args.out, 'cost.json'),
+            hashlib.sha1(json.dumps([[m, k] for m, (_, _, k) in
+                                     final.items()]).encode()).hexdigest()
+            + f'-{args.timing_images}',
+            lambda: measure_cost({m: c for m, (c, _, _) in final.items()},
+                                 {m: p for m, (_, p, _) in final.items()},
+                                 args.timing_images, clock))
+    summary = summarize(rows, args.methods, cost)
     settings = dict(
+        split=args.split,
         methods={r['method']: {k: r[k] for k in ('config', 'iters',
                                                    'warmup_iters')}
                  for r in rows if r['seed'] == args.seeds[0]},
         seeds=args.seeds, iters=args.iters, batch_size=batch_size,
-        cfg_options=args.cfg_options,
+        train_step=train_step_cost, cfg_options=args.cfg_options,
         canvas=list(args.canvas), frame_size=list(args.frame_size),
-        data=dict(folder=args.data, seed=args.data_seed,
-                  counts=manifest['counts'],
-                  generator_version=manifest['generator_version']),
-        zoomdet_mm=zoomdet_mm.__version__, torch=torch.__version__,
+        data=data, zoomdet_mm=zoomdet_mm.__version__,
+        torch=torch.__version__,
         machine=f'{platform.machine()}, {os.cpu_count()} CPUs, '
         f'{"CUDA" if torch.cuda.is_available() else "no GPU"}',
         command=' '.join([osp.basename(sys.argv[0]), *sys.argv[1:]]))
+    goals = goal_check(summary, (train_step_cost or {}).get('ratio'))
     results = dict(settings=settings, summary=summary, runs=rows,
-                   goals=goal_check(summary))
+                   goals=goals)
     if args.pictures > 0:
-        clock(f'drawing {args.pictures} val frames')
+        clock(f'drawing {args.pictures} {args.split} frames')
+        models = {m: (build_model(c, p).eval(),
+                      DATASETS.build(c.test_dataloader.dataset))
+                  for m, (c, p, _) in final.items()}
         results['pictures'] = draw_pictures(
-            runners, osp.join(args.out, 'pictures'), args.pictures)
+            models, osp.join(args.out, 'pictures'), args.pictures,
+            args.split)
     with open(osp.join(args.out, 'results.json'), 'w') as f:
         json.dump(results, f, indent=2)
     with open(osp.join(args.out, 'results.md'), 'w') as f:
         f.write(markdown(summary, rows, settings))
-    print('\n' + console_table(summary))
-    for line in results['goals']:
+    print(f'\nscored on the {args.split} split\n' + console_table(summary))
+    for line in goals:
         print(line)
     clock(f'done: {osp.join(args.out, "results.md")}, results.json'
           + (', pictures/' if args.pictures > 0 else ''))

@@ -8,8 +8,9 @@ import cv2
 import pytest
 
 REPO = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
-TINY = ['--num-train', '4', '--num-val', '2', '--frame-size', '320', '240',
-        '--canvas', '128', '96', '--log-interval', '1',
+TINY = ['--num-train', '4', '--num-val', '2', '--num-test', '2',
+        '--frame-size', '320', '240', '--canvas', '128', '96',
+        '--log-interval', '1', '--timing-images', '2',
         # a barely trained FCOS scores below the configs' 0.05: keep every
         # box, so that CocoMetric has results to score
         '--cfg-options', 'model.test_cfg.score_thr=0.0']
@@ -33,59 +34,144 @@ def demo_run(tmp_path_factory):
     return root / 'out', results
 
 
-def test_demo_trains_and_scores_both_rows_alike(demo_run):
+@pytest.fixture(scope='module')
+def benchmark_run(tmp_path_factory):
+    """Every default row at tiny sizes, 3 iterations, then the same call
+    again (which must reuse every run)."""
+    root = tmp_path_factory.mktemp('benchmark')
+    argv = ['--data', str(root / 'data'), '--out', str(root / 'out'),
+            '--iters', '3', '--seeds', '0', '--timing-steps', '2',
+            '--pictures', '0', *TINY]
+    with pytest.MonkeyPatch.context() as patch:
+        patch.syspath_prepend(osp.join(REPO, 'tools'))
+        bench = importlib.import_module('synthetic_benchmark')
+        first = bench.main(argv)
+        stamps = {p: p.stat().st_mtime_ns
+                  for p in (root / 'out').glob('*/result.json')}
+        second = bench.main(argv)
+    return root / 'out', first, second, stamps
+
+
+def test_demo_trains_and_scores_both_rows_on_the_test_split(demo_run):
     out, results = demo_run
     runs = {r['method']: r for r in results['runs']}
     assert list(runs) == ['uniform', 'zoomdet']
     for run in runs.values():
         assert run['seed'] == 0 and run['iters'] == 4
-        assert 0.0 <= run['metrics']['coco/bbox_mAP_50'] <= 1.0
+        assert run['split'] == 'test'
         assert run['s_per_iter'] > 0
         work_dir = out / f"{run['method']}_seed0"
         assert (work_dir / 'iter_4.pth').is_file()
-    # the uniform resize is the identity zoom: exactly 1
+    # the uniform resize is the identity zoom: exactly 1; the learned zoom
+    # has moved after 4 steps
     assert runs['uniform']['metrics']['zoom/ZR_s'] == 1.0
-    assert runs['zoomdet']['metrics']['zoom/ZR_s'] > 0
+    assert runs['zoomdet']['metrics']['zoom/ZR_s'] != 1.0
+    assert results['settings']['split'] == 'test'
     assert results['settings']['canvas'] == [128, 96]
     assert results['settings']['cfg_options'] == {
         'model.test_cfg.score_thr': 0.0}
+    # the test split has its own frames: 2 frames scored
+    assert results['settings']['data']['counts']['test']['frames'] == 2
 
 
-def test_demo_writes_results_and_pictures(demo_run):
+def test_demo_writes_results_cost_and_pictures(demo_run):
     out, results = demo_run
     on_disk = json.loads((out / 'results.json').read_text())
     assert on_disk['summary'].keys() == {'uniform', 'zoomdet'}
     table = (out / 'results.md').read_text()
-    for column in ('AP', 'AP50', 'AP_s', 'AP_m', 'ZR_s', 'ZR_m', 's/iter'):
+    assert 'scored on the test split' in table
+    for column in ('AP', 'AP50', 'AP75', 'AP_s', 'AP_m', 'ZR_s', 'ZR_m',
+                   's/iter', 'GFLOPs', 'ms/image'):
         assert f' {column} |' in table
     assert '| zoomdet | 0 |' in table
+    cost = {m: s['cost'] for m, s in results['summary'].items()}
+    # same detector on the same canvas; ZoomDet adds its offset network
+    assert cost['zoomdet']['params'] > cost['uniform']['params']
+    assert cost['zoomdet']['flops'] > cost['uniform']['flops']
+    assert all(c['ms_per_image'] > 0 for c in cost.values())
     (picture, ) = results['pictures']
     image = cv2.imread(picture)
-    # GT, two models' predictions, canvas, magnification, offset field
-    assert image is not None and image.shape[1] > 6 * 96
+    # a grid: GT, two rows' predictions, the zoom row's canvas and
+    # magnification, in 3 columns
+    assert image is not None and image.shape[0] > image.shape[1] / 2
+
+
+def test_benchmark_rows_compute_matching_and_resuming(benchmark_run):
+    out, first, second, stamps = benchmark_run
+    runs = {r['method']: r for r in first['runs']}
+    assert list(runs) == ['uniform', 'uniform-matched', 'zoomdet',
+                          'random-warp']
+    ratio = first['settings']['train_step']['ratio']
+    assert ratio > 0
+    assert runs['uniform-matched']['iters'] == max(1, round(3 * ratio))
+    assert runs['uniform']['iters'] == runs['zoomdet']['iters'] == 3
+    # the control warps in training only: at test it is the identity
+    assert runs['random-warp']['metrics']['zoom/ZR_s'] == 1.0
+    assert runs['uniform']['metrics']['zoom/ZR_s'] == 1.0
+    # the second call trained nothing and measured nothing again
+    assert {p: p.stat().st_mtime_ns for p in stamps} == stamps
+    assert len(stamps) == 4
+    assert second['runs'] == first['runs']
+    assert second['settings']['train_step'] == first['settings'][
+        'train_step']
+    assert second['summary'] == first['summary']
+
+
+def test_a_changed_setting_trains_again(tools, tmp_path):
+    bench = tools('synthetic_benchmark')
+    cfgs = [bench.load_config(bench.METHODS['zoomdet'].config,
+                              str(tmp_path), (128, 96), (320, 240), 3, 0,
+                              str(tmp_path / 'w'), options=options)
+            for options in ({}, {'model.data_preprocessor.downsample': 4.0})]
+    keys = [bench.run_key(c, {}) for c in cfgs]
+    assert keys[0] != keys[1]
+    assert bench.run_key(cfgs[0], {}) == keys[0]
+    assert bench.run_key(cfgs[0], {'seed': 1}) != keys[0]
+
+
+def test_val_split_is_for_choosing_test_for_reporting(tools, tmp_path):
+    bench = tools('synthetic_benchmark')
+    common = (bench.METHODS['uniform'].config, str(tmp_path), (128, 96),
+              (320, 240), 3, 0, str(tmp_path / 'w'))
+    test = bench.load_config(*common)
+    val = bench.load_config(*common, split='val')
+    assert test.test_dataloader.dataset.ann_file.endswith('test.json')
+    assert test.test_evaluator[0].ann_file.endswith('test.json')
+    assert val.test_dataloader.dataset.ann_file.endswith('val.json')
+    assert val.test_evaluator[0].ann_file.endswith('val.json')
 
 
 def test_summary_mean_spread_and_goals(tools):
     bench = tools('synthetic_benchmark')
 
     def row(method, seed, ap_s, ap, zr_s):
-        return dict(method=method, seed=seed, s_per_iter=1.0, metrics={
-            'coco/bbox_mAP': ap, 'coco/bbox_mAP_50': ap,
-            'coco/bbox_mAP_s': ap_s, 'coco/bbox_mAP_m': -1.0,
-            'zoom/ZR_s': zr_s, 'zoom/ZR_m': -1.0})
+        return dict(method=method, seed=seed, s_per_iter=1.0, iters=10,
+                    metrics={
+                        'coco/bbox_mAP': ap, 'coco/bbox_mAP_50': ap,
+                        'coco/bbox_mAP_75': ap, 'coco/bbox_mAP_s': ap_s,
+                        'coco/bbox_mAP_m': -1.0, 'zoom/ZR_s': zr_s,
+                        'zoom/ZR_m': -1.0})
 
     rows = [row('uniform', 0, 0.10, 0.20, 1.0),
             row('uniform', 1, 0.12, 0.22, 1.0),
+            row('uniform-matched', 0, 0.10, 0.21, 1.0),
             row('zoomdet', 0, 0.14, 0.20, 1.5),
             row('zoomdet', 1, 0.16, 0.24, 1.7)]
-    summary = bench.summarize(rows, ['uniform', 'zoomdet'])
+    summary = bench.summarize(rows, ['uniform', 'uniform-matched',
+                                     'zoomdet'])
     assert summary['uniform']['AP_s']['mean'] == pytest.approx(11.0)
     assert summary['zoomdet']['AP_s']['std'] == pytest.approx(1.41421356)
     assert summary['zoomdet']['ZR_s']['min'] == 1.5
     assert summary['zoomdet']['AP_m']['mean'] == -1.0  # no such boxes
-    goals = bench.goal_check(summary)
-    assert goals[0].startswith('AP_s gain +4.00') and goals[0].endswith('met')
-    assert 'not met' not in ' '.join(goals)
+    goals = bench.goal_check(summary, train_ratio=1.2)
+    # AP_s +5.0 over uniform-matched: met; AP +1.0: not; ZR_s 1.6: met;
+    # no random-warp row: no line for it
+    assert goals[0] == 'AP_s vs uniform-matched: +5.00 (goal >= +4.00): met'
+    assert goals[1] == 'AP vs uniform-matched: +1.00 (goal >= +2.00): NOT met'
+    assert not any('random-warp' in g for g in goals)
+    assert 'ZR_s: 1.60 (goal >= 1.50): met' in goals
+    assert goals[-1].startswith('train-step ratio zoomdet / uniform: 1.200')
+    assert goals[-1].endswith('NOT met')
 
 
 def test_extra_row_needs_an_existing_config(tools, tmp_path):

@@ -12,12 +12,11 @@ Example::
 import argparse
 import json
 import multiprocessing as mp
-import statistics
-import time
-from typing import Callable, Dict, List
+from typing import Dict
 
 import torch
 
+from zoomdet_mm.apis.cost import sync, time_round_robin
 from zoomdet_mm.structures import ZoomGrid, zoom_loss
 
 CANVAS = (800, 1333)
@@ -41,30 +40,6 @@ def make_case(device: str, seed: int = 0):
 
     return (offsets.to(device), images.to(device), boxes(1000, 4, 200),
             boxes(300, 6, 32))
-
-
-def sync(device: str) -> None:
-    if device == 'cuda':
-        torch.cuda.synchronize()
-
-
-def time_round_robin(fns: Dict[str, Callable[[], object]], repeat: int,
-                     device: str = 'cpu') -> Dict[str, float]:
-    """Median seconds of each step, the steps run in turns whose order
-    flips every round, so a drift of the machine hits every step alike."""
-    for fn in fns.values():  # warm-up
-        fn()
-    times: Dict[str, List[float]] = {k: [] for k in fns}
-    order = list(fns)
-    for _ in range(repeat):
-        for name in order:
-            sync(device)
-            start = time.perf_counter()
-            fns[name]()
-            sync(device)
-            times[name].append(time.perf_counter() - start)
-        order.reverse()
-    return {k: statistics.median(times[k]) for k in fns}
 
 
 def measure_times(device: str, repeat: int) -> Dict[str, float]:

@@ -22,11 +22,9 @@ import copy
 import json
 import os
 import os.path as osp
-from functools import partial
 from typing import Callable, Dict
 
 import torch
-from mmengine.analysis import get_model_complexity_info
 from mmengine.config import Config
 from mmengine.structures import InstanceData
 
@@ -35,10 +33,8 @@ from mmdet.structures import DetDataSample
 from mmdet.utils import register_all_modules
 
 import zoomdet_mm
-from zoomdet_mm.models import ZoomDetDataPreprocessor
+from zoomdet_mm.apis import count_flops, time_round_robin
 
-# the sibling script (this script's folder is first on sys.path)
-from benchmark_zoom_core import time_round_robin  # noqa: E402
 
 
 def build_pair(cfg: Config):
@@ -50,8 +46,8 @@ def build_pair(cfg: Config):
                          'ZoomDetDataPreprocessor)')
     uniform_cfg = copy.deepcopy(cfg.model)
     pre = uniform_cfg.data_preprocessor
-    for key in ('offset_net', 'zoom_loss', 'downsample', 'box_transform',
-                'detection_grad', 'enabled'):
+    for key in ('offset_net', 'zoom_loss', 'downsample', 'offset_input',
+                'box_transform', 'detection_grad', 'enabled'):
         pre.pop(key, None)
     pre.type = 'DetDataPreprocessor'
     for model_cfg in (zoom_cfg, uniform_cfg):  # no downloads
@@ -80,36 +76,6 @@ def make_batch(shape, n_boxes: int = 20, seed: int = 0) -> dict:
         bboxes=torch.cat([xy, xy + wh], 1),
         labels=torch.zeros(n_boxes, dtype=torch.long))
     return dict(inputs=[image], data_samples=[sample])
-
-
-def count_flops(model, batch: dict) -> Dict[str, float]:
-    """FLOPs (mmengine's multiply-add count) and parameters."""
-    data = model.data_preprocessor(copy.deepcopy(batch), False)
-    forward = model.forward
-    model.forward = partial(forward, data_samples=data['data_samples'])
-    try:
-        info = get_model_complexity_info(model, inputs=(data['inputs'],),
-                                         show_table=False, show_arch=False)
-    finally:
-        model.forward = forward
-    flops = float(info['flops'])
-    pre = model.data_preprocessor
-    if isinstance(pre, ZoomDetDataPreprocessor):
-        sample = data['data_samples'][0]
-        src = sample.zoom_grid.src_shapes[0]
-        small = pre.offset_input(batch_input(batch), [src], [
-            tuple(sample.img_shape)], tuple(sample.batch_input_shape))
-        offset_info = get_model_complexity_info(
-            pre.offset_net, inputs=(small,), show_table=False,
-            show_arch=False)
-        flops += float(offset_info['flops'])
-        flops += 4 * (small.numel() + data['inputs'].numel())  # two warps
-    params = sum(p.numel() for p in model.parameters())
-    return dict(flops=flops, params=float(params))
-
-
-def batch_input(batch: dict) -> torch.Tensor:
-    return batch['inputs'][0][None].float()
 
 
 def train_step_fn(model, batch: dict) -> Callable[[], None]:

@@ -1,0 +1,73 @@
+"""Measuring what a detector costs: FLOPs and interleaved timings."""
+import copy
+import statistics
+import time
+from functools import partial
+from typing import Callable, Dict, List
+
+import torch
+import torch.nn as nn
+from mmengine.analysis import get_model_complexity_info
+
+from ..models import ZoomDetDataPreprocessor
+
+
+def sync(device: str) -> None:
+    if str(device).startswith('cuda'):
+        torch.cuda.synchronize()
+
+
+def time_round_robin(fns: Dict[str, Callable[[], object]], repeat: int,
+                     device: str = 'cpu', warmup: int = 1
+                     ) -> Dict[str, float]:
+    """Median seconds of each step, the steps run in turns whose order
+    flips every round (A B, B A, ...), so a drift of the machine hits every
+    step alike; ``warmup`` untimed calls of each first."""
+    for fn in fns.values():
+        for _ in range(warmup):
+            fn()
+    times: Dict[str, List[float]] = {k: [] for k in fns}
+    order = list(fns)
+    for _ in range(repeat):
+        for name in order:
+            sync(device)
+            start = time.perf_counter()
+            fns[name]()
+            sync(device)
+            times[name].append(time.perf_counter() - start)
+        order.reverse()
+    return {k: statistics.median(times[k]) for k in fns}
+
+
+def count_flops(model: nn.Module, batch: dict) -> Dict[str, float]:
+    """FLOPs (mmengine's multiply-add count) of one test forward on
+    ``batch`` (a dataloader batch), and the parameters.
+
+    The counter sees the detector on its input; for ZoomDet the offset
+    network on its input is counted too, and each bilinear resampling as 4
+    multiply-adds per output value (``grid_sample`` is invisible to it).
+    """
+    data = model.data_preprocessor(copy.deepcopy(batch), False)
+    forward = model.forward
+    model.forward = partial(forward, data_samples=data['data_samples'])
+    try:
+        info = get_model_complexity_info(model, inputs=(data['inputs'],),
+                                         show_table=False, show_arch=False)
+    finally:
+        model.forward = forward
+    flops = float(info['flops'])
+    pre = model.data_preprocessor
+    if isinstance(pre, ZoomDetDataPreprocessor):
+        sample = data['data_samples'][0]
+        source = batch['inputs'][0][None].float()
+        small = pre.offset_input(source, [tuple(source.shape[-2:])],
+                                 [tuple(sample.img_shape)],
+                                 tuple(sample.batch_input_shape))
+        if any(p.numel() for p in pre.offset_net.parameters()):
+            offset_info = get_model_complexity_info(
+                pre.offset_net, inputs=(small,), show_table=False,
+                show_arch=False)
+            flops += float(offset_info['flops'])
+        flops += 4 * (small.numel() + data['inputs'].numel())
+    params = sum(p.numel() for p in model.parameters())
+    return dict(flops=flops, params=float(params))
