@@ -311,24 +311,26 @@ def test_normalising_after_the_warp_equals_normalising_before(tiny_coco,
         atol=1e-4, rtol=1e-5)
 
 
-def test_antialiased_offset_input_sees_what_point_sampling_skips(
+def test_area_offset_input_sees_what_point_sampling_skips(
         tiny_coco, tmp_path):
     """A 2 x 2 px bright object between the sampling points of a 6x
-    reduction: point sampling misses it, the antialiased input shows it,
-    and keeps a flat image flat."""
+    reduction: point sampling misses it, the area input shows it with its
+    mean over the footprint, and keeps a flat image flat."""
     import zoomdet_mm.models  # noqa: F401
     pre = {mode: MODELS.build(dict(
         type='ZoomDetDataPreprocessor', downsample=6.0, offset_input=mode,
-        mean=[0.0] * 3, std=[1.0] * 3)) for mode in ('point', 'antialias')}
+        mean=[0.0] * 3, std=[1.0] * 3)) for mode in ('point', 'area')}
     source = torch.zeros(1, 3, 96, 96)
     source[..., 6:8, 6:8] = 255.0  # centres of 6x pixels at 3, 9, 15 ...
     small = {mode: p.offset_input(source, [(96, 96)], [(96, 96)], (96, 96))
              for mode, p in pre.items()}
-    assert small['point'].shape == small['antialias'].shape == (1, 3, 16, 16)
+    assert small['point'].shape == small['area'].shape == (1, 3, 16, 16)
     assert small['point'].max() == 0
-    assert small['antialias'].max() > 5
+    want = torch.zeros(1, 3, 16, 16)
+    want[..., 1, 1] = 255.0 * 4 / 36
+    torch.testing.assert_close(small['area'], want)
     flat = torch.full((1, 3, 96, 96), 100.0)
-    torch.testing.assert_close(pre['antialias'].offset_input(
+    torch.testing.assert_close(pre['area'].offset_input(
         flat, [(96, 96)], [(96, 96)], (96, 96)), torch.full(
             (1, 3, 16, 16), 100.0))
 
@@ -337,4 +339,72 @@ def test_bad_offset_input_fails_at_build():
     import zoomdet_mm  # noqa: F401
     with pytest.raises(ValueError, match='offset_input'):
         MODELS.build(dict(type='ZoomDetDataPreprocessor',
-                          offset_input='area'))
+                          offset_input='antialias'))
+
+
+def test_offset_jitter_warps_in_training_only(tiny_coco, tmp_path):
+    """Random offsets on top of the learned ones: training canvases and GT
+    move with them, prediction is the plain (zero-offset) zoom."""
+    jitter = dict(type='RandomOffsets', std=0.05, seed=3)
+    plain_cfg = zoomdet_cfg('retinanet', tiny_coco, str(tmp_path))
+    cfg = zoomdet_cfg('retinanet', tiny_coco, str(tmp_path),
+                      offset_jitter=jitter)
+    plain, model = build_detector(plain_cfg), build_detector(cfg)
+    for m in (plain, model):
+        zoomdet_mm.attach(m)
+    batch = first_batch(cfg, 'train')
+    train = [m.train().data_preprocessor(copy.deepcopy(batch), True)
+             for m in (plain, model)]
+    assert not torch.allclose(train[0]['inputs'], train[1]['inputs'])
+    source = [boxes_of(s.gt_instances) for s in batch['data_samples']]
+    for s, src in zip(train[1]['data_samples'], source):
+        # the GT moved by the jittered grid the canvas was sampled with
+        assert torch.equal(boxes_of(s.gt_instances),
+                           s.zoom_grid.to_zoomed([src])[0])
+    jittered = train[1]['data_samples'][0].zoom_grid
+    assert not torch.allclose(jittered.grid,
+                              train[0]['data_samples'][0].zoom_grid.grid)
+    test_batch = first_batch(cfg, 'test', batch_size=2)
+    with torch.no_grad():
+        test = [m.eval().data_preprocessor(copy.deepcopy(test_batch), False)
+                for m in (plain, model)]
+    assert torch.equal(test[0]['inputs'], test[1]['inputs'])
+
+
+def test_separable_field_trains_and_starts_uniform(tiny_coco, tmp_path):
+    cfg = zoomdet_cfg('retinanet', tiny_coco, str(tmp_path),
+                      field='separable', box_transform='exact')
+    model = build_detector(cfg).train()
+    zoomdet_mm.attach(model)
+    batch = first_batch(cfg, 'train')
+    data = model.data_preprocessor(copy.deepcopy(batch), True)
+    for s in data['data_samples']:  # a zero output: the uniform grid
+        uniform = ZoomGrid.uniform(s.zoom_grid.src_shapes,
+                                   s.zoom_grid.out_shapes)
+        torch.testing.assert_close(s.zoom_grid.grid, uniform.grid)
+    conv = model.data_preprocessor.offset_net.offset_conv
+    nn.init.normal_(conv.weight, std=0.5)
+    data = model.data_preprocessor(copy.deepcopy(batch), True)
+    grid = data['data_samples'][0].zoom_grid
+    g = grid.points(0)
+    # rows and columns zoomed, nothing folded
+    assert torch.equal(g[..., 0], g[:1, :, 0].expand_as(g[..., 0]))
+    assert (g[:, 1:, 0] > g[:, :-1, 0]).all()
+    assert not torch.allclose(g, ZoomGrid.uniform(
+        grid.src_shapes, grid.out_shapes).points(0))
+    losses = model(**data, mode='loss')
+    loss, _ = model.parse_losses(losses)
+    loss.backward()
+    assert torch.isfinite(loss) and conv.weight.grad.abs().sum() > 0
+
+
+@pytest.mark.parametrize('kwargs, match', [
+    (dict(field='radial'), 'field'),
+    (dict(field='separable', max_axis_zoom=1.0), 'max_axis_zoom'),
+    (dict(field='separable', offset_jitter=dict(type='RandomOffsets')),
+     'offset_jitter'),
+])
+def test_bad_field_arguments_fail_at_build(kwargs, match):
+    import zoomdet_mm  # noqa: F401
+    with pytest.raises(ValueError, match=match):
+        MODELS.build(dict(type='ZoomDetDataPreprocessor', **kwargs))

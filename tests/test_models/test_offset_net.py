@@ -83,21 +83,6 @@ def _non_zero(net):
     return net
 
 
-def test_separable_field_varies_along_its_own_axis_only():
-    torch.manual_seed(0)
-    net = _non_zero(build(base_channels=8, separable=True))
-    out = net(torch.rand(2, 3, 64, 96))
-    du, dv = out[:, 0], out[:, 1]
-    # du is a function of x alone, dv of y alone, and not constant
-    assert torch.equal(du, du[:, :1].expand_as(du))
-    assert torch.equal(dv, dv[:, :, :1].expand_as(dv))
-    assert du.std() > 0 and dv.std() > 0
-    free = net.__class__(base_channels=8)
-    free.load_state_dict(net.state_dict())
-    raw = free(torch.rand(2, 3, 64, 96))
-    assert not torch.equal(raw[:, 0], raw[:, 0, :1].expand_as(raw[:, 0]))
-
-
 def test_gaussian_blur_matches_a_brute_force_reference():
     from zoomdet_mm.models.offset_net import gaussian_blur
     torch.manual_seed(0)

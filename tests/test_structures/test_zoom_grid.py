@@ -225,3 +225,63 @@ def test_grid_stays_float32_under_autocast():
         grid = ZoomGrid.from_offsets(offsets, (40, 40), (20, 20))
         out = grid.warp(torch.rand(1, 3, 40, 40).bfloat16())
     assert grid.grid.dtype == torch.float32 and out.dtype == torch.float32
+
+
+# ----------------------------------------------------------------------
+# the separable, fold-free grid
+# ----------------------------------------------------------------------
+def test_equal_axis_densities_are_the_uniform_resize():
+    from zoomdet_mm.structures import ZoomGrid
+    shapes = dict(src_shape=[(90, 120), (60, 100)],
+                  out_shape=[(30, 40), (24, 32)], out_pad_shape=(32, 48))
+    grid = ZoomGrid.from_axis_densities(
+        torch.full((2, 6), 3.0, dtype=torch.float64),
+        torch.full((2, 4), 0.5, dtype=torch.float64), **shapes)
+    want = ZoomGrid.uniform(**shapes)
+    for i in range(2):
+        torch.testing.assert_close(grid.points(i), want.points(i).double())
+
+
+def test_axis_densities_are_fold_free_separable_and_magnify_the_peak():
+    from zoomdet_mm.structures import ZoomGrid
+    gen = torch.Generator().manual_seed(0)
+    dx = torch.rand(1, 16, generator=gen, dtype=torch.float64) * 3 + 0.2
+    dy = torch.rand(1, 12, generator=gen, dtype=torch.float64) * 3 + 0.2
+    dx[0, 5] = 40.0  # a peak
+    grid = ZoomGrid.from_axis_densities(dx, dy, (240, 320), (96, 128))
+    g = grid.points(0)
+    assert (g[:, 1:, 0] > g[:, :-1, 0]).all()  # strictly increasing
+    assert (g[1:, :, 1] > g[:-1, :, 1]).all()
+    assert torch.equal(g[..., 0], g[:1, :, 0].expand_as(g[..., 0]))
+    assert torch.equal(g[..., 1], g[:, :1, 1].expand_as(g[..., 1]))
+    # the valid canvas spans the valid source: first and last spans
+    # end at the source borders
+    span = g[0, 1:, 0] - g[0, :-1, 0]
+    assert float(g[0, 0, 0] - span[0] / 2) == pytest.approx(0.0, abs=0.6)
+    assert float(g[0, -1, 0] + span[-1] / 2) == pytest.approx(320, abs=0.6)
+    # cell 5 covers canvas columns 40-47: magnified, far above uniform
+    mag = grid.pixel_magnification(0)
+    assert mag[:, 42:46].min() > 2.0
+    # a box keeps its shape: there and back is exact up to the lattice
+    box = torch.tensor([[101.0, 37.0, 131.0, 61.0]], dtype=torch.float64)
+    back = grid.to_source(grid.to_zoomed([box], mode='exact'))[0]
+    torch.testing.assert_close(back, box, atol=1e-6, rtol=0)
+
+
+def test_axis_densities_gradcheck_and_bad_input():
+    from zoomdet_mm.structures import ZoomGrid
+    box = [torch.tensor([[20.0, 10.0, 44.0, 30.0]], dtype=torch.float64)]
+
+    def ratio(dx, dy):
+        grid = ZoomGrid.from_axis_densities(dx, dy, (48, 64), (12, 16))
+        return grid.magnification(box)[0]
+
+    gen = torch.Generator().manual_seed(1)
+    dx = (torch.rand(1, 5, generator=gen, dtype=torch.float64) + 0.5
+          ).requires_grad_()
+    dy = (torch.rand(1, 4, generator=gen, dtype=torch.float64) + 0.5
+          ).requires_grad_()
+    assert torch.autograd.gradcheck(ratio, (dx, dy))
+    with pytest.raises(ValueError, match='positive'):
+        ZoomGrid.from_axis_densities(torch.zeros(1, 4), torch.ones(1, 4),
+                                     (48, 64), (12, 16))

@@ -108,11 +108,27 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
             paper's OffsetNet within Table 8's +3.7 % of Faster R-CNN at
             800 x 1333.
         offset_input: how that input is resampled from the source:
-            ``'antialias'`` (bilinear with a filter as wide as the
-            reduction, so an object smaller than a pixel's footprint still
-            shows as a faint blob) or ``'point'`` (bilinear at the pixel
-            centres, as a plain resize; at a 6x reduction it skips most
-            4-12 px objects).
+            ``'area'`` (each pixel the mean of its footprint in the source,
+            so an object smaller than the footprint still shows as a faint
+            blob) or ``'point'`` (bilinear at the pixel centres, as a plain
+            resize; at a 6x reduction it skips most 4-12 px objects).
+        field: how the offset network's two output channels define the
+            grid. ``'offsets'`` (the paper): offsets ``(du, dv)`` added to
+            the uniform grid. ``'separable'``: log sampling densities, the
+            first averaged over rows into one per column, the second over
+            columns into one per row, bounded to
+            ``[1 / max_axis_zoom, max_axis_zoom]`` (``tanh``); the grid is
+            ``ZoomGrid.from_axis_densities``: fold-free and shear-free, so
+            a zoomed box is still a tight box, at the price of zooming
+            whole rows and columns. Both start at the uniform grid (a zero
+            output).
+        max_axis_zoom: the largest magnification along one axis of the
+            ``'separable'`` field (> 1).
+        offset_jitter: config of a module (e.g. ``RandomOffsets``) whose
+            offsets are added to the offset network's in training only: a
+            random smooth warp on top of the learned zoom, the geometric
+            augmentation the ``random-warp`` control row gets alone.
+            ``None``: none.
         box_transform: ``'nearest'`` (paper) or ``'exact'`` for the GT.
         detection_grad: whether the detection loss trains the offset
             network through the warp (the paper: both losses do). False
@@ -127,7 +143,10 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
                  offset_net: dict = dict(type='OffsetNet'),
                  zoom_loss: dict = dict(type='ZoomLoss'),
                  downsample: float = 2.0,
-                 offset_input: str = 'antialias',
+                 offset_input: str = 'area',
+                 field: str = 'offsets',
+                 max_axis_zoom: float = 4.0,
+                 offset_jitter: Optional[dict] = None,
                  box_transform: str = 'nearest',
                  detection_grad: bool = True,
                  enabled: bool = True,
@@ -137,9 +156,18 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
         if downsample < 1:
             raise ValueError(f'ZoomDetDataPreprocessor downsample must be '
                              f'>= 1, got {downsample}')
-        if offset_input not in ('antialias', 'point'):
+        if offset_input not in ('area', 'point'):
             raise ValueError("ZoomDetDataPreprocessor offset_input must be "
-                             f"'antialias' or 'point', got {offset_input!r}")
+                             f"'area' or 'point', got {offset_input!r}")
+        if field not in ('offsets', 'separable'):
+            raise ValueError("ZoomDetDataPreprocessor field must be "
+                             f"'offsets' or 'separable', got {field!r}")
+        if not max_axis_zoom > 1:
+            raise ValueError('ZoomDetDataPreprocessor max_axis_zoom must be '
+                             f'> 1, got {max_axis_zoom}')
+        if field == 'separable' and offset_jitter is not None:
+            raise ValueError('offset_jitter adds offsets: use it with '
+                             "field='offsets'")
         if box_transform not in ('nearest', 'exact'):
             raise ValueError("ZoomDetDataPreprocessor box_transform must be "
                              f"'nearest' or 'exact', got {box_transform!r}")
@@ -148,9 +176,13 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
         self.canvas_augments, self.batch_augments = self.batch_augments, None
         with zoom_random_stream():
             self.offset_net = MODELS.build(offset_net)
+            self.offset_jitter = None if offset_jitter is None else \
+                MODELS.build(offset_jitter)
         self.zoom_loss = MODELS.build(zoom_loss)
         self.downsample = float(downsample)
         self.offset_input_mode = offset_input
+        self.field = field
+        self.max_axis_zoom = float(max_axis_zoom)
         self.box_transform = box_transform
         self.detection_grad = detection_grad
         self.enabled = enabled
@@ -187,18 +219,23 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
 
     @contextmanager
     def _raw_source(self) -> Iterator[None]:
-        """The parent's forward without its normalisation (cast, channel
-        order, padding and stacking only); ``normalize`` follows the warp."""
-        enabled, self._enable_normalize = self._enable_normalize, False
+        """The parent's forward without its channel conversion and
+        normalisation (cast, padding and stacking only): ``normalize``
+        does both after the resampling, on far fewer pixels."""
+        saved = self._channel_conversion, self._enable_normalize
+        self._channel_conversion = self._enable_normalize = False
         try:
             yield
         finally:
-            self._enable_normalize = enabled
+            self._channel_conversion, self._enable_normalize = saved
 
     def normalize(self, images: Tensor, shapes: Sequence[Shape]) -> Tensor:
-        """``(B, C, H, W)`` resampled raw images -> normalised as the parent
-        would, with everything outside image ``i``'s top-left ``shapes[i]``
-        set to ``pad_value`` (the parent's padding of a normalised batch)."""
+        """``(B, C, H, W)`` resampled raw images -> the channel order and
+        normalisation of the parent, with everything outside image ``i``'s
+        top-left ``shapes[i]`` set to ``pad_value`` (the parent's padding
+        of a normalised batch)."""
+        if self._channel_conversion:
+            images = images[:, [2, 1, 0]]
         if not self._enable_normalize:
             return images
         images = (images - self.mean) / self.std
@@ -228,12 +265,30 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
             return self.normalize(grid.warp(inputs), small)
         out = inputs.new_zeros(inputs.shape[:2] + small_pad)
         for i, ((hs, ws), (h, w)) in enumerate(zip(src_shapes, small)):
-            # antialiased bilinear: a triangle filter as wide as the
-            # reduction, on the same pixel-centre geometry as the grid
-            out[i, :, :h, :w] = F.interpolate(
-                inputs[i:i + 1, :, :hs, :ws], size=(h, w), mode='bilinear',
-                align_corners=False, antialias=True)[0]
+            # a box filter over each pixel's footprint (exact and aligned
+            # with the grid's pixel centres for an integer reduction)
+            out[i, :, :h, :w] = F.adaptive_avg_pool2d(
+                inputs[i:i + 1, :, :hs, :ws], (h, w))[0]
         return self.normalize(out, small)
+
+    def make_grid(self, output: Tensor, small: Tensor,
+                  src_shapes: Sequence[Shape], canvas_shapes: Sequence[Shape],
+                  canvas_pad: Shape, training: bool) -> ZoomGrid:
+        """The batch's grid from the offset network's ``(B, 2, h, w)``
+        output, read as ``field`` says."""
+        if self.field == 'separable':
+            bound = math.log(self.max_axis_zoom)
+            log_x = bound * torch.tanh(output[:, 0].mean(dim=1))
+            log_y = bound * torch.tanh(output[:, 1].mean(dim=2))
+            return ZoomGrid.from_axis_densities(
+                log_x.exp(), log_y.exp(), src_shapes, canvas_shapes,
+                out_pad_shape=canvas_pad)
+        if training and self.offset_jitter is not None:
+            output = output + F.interpolate(
+                self.offset_jitter(small), size=output.shape[-2:],
+                mode='bilinear', align_corners=False)
+        return ZoomGrid.from_offsets(output, src_shapes, canvas_shapes,
+                                     out_pad_shape=canvas_pad)
 
     def zoom(self, inputs: Tensor, samples: List[DetDataSample],
              training: bool) -> Tensor:
@@ -254,10 +309,10 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
                                               s.img_shape)) for s in samples]
         canvas_pad = self._padded((max(h for h, _ in canvas_shapes),
                                    max(w for _, w in canvas_shapes)))
-        offsets = self.offset_net(self.offset_input(
-            inputs, src_shapes, canvas_shapes, canvas_pad))
-        grid = ZoomGrid.from_offsets(offsets, src_shapes, canvas_shapes,
-                                     out_pad_shape=canvas_pad)
+        small = self.offset_input(inputs, src_shapes, canvas_shapes,
+                                  canvas_pad)
+        grid = self.make_grid(self.offset_net(small), small, src_shapes,
+                              canvas_shapes, canvas_pad, training)
         kept = ZoomGrid(grid.grid.detach(), src_shapes, canvas_shapes)
         canvas = self.normalize((grid if self.detection_grad else kept).warp(
             inputs, padding_value=self.pad_value), canvas_shapes)

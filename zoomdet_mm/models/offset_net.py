@@ -46,11 +46,7 @@ class OffsetNet(BaseModule):
             independently of how fine the input is: a field that varies
             within an object's extent shears it, and no axis-aligned box
             then fits it.
-        separable: ``du`` is averaged over the rows and ``dv`` over the
-            columns, so ``u`` depends on ``x`` only and ``v`` on ``y`` only:
-            rows and columns are zoomed, axis-aligned boxes map to
-            axis-aligned boxes, and nothing is sheared. (Padded rows and
-            columns of a mixed-size batch take part in the averages.)
+
         pretrained: a local checkpoint of the ResNet (e.g. torchvision's
             ImageNet weights), loaded by ``init_weights``, never at build.
         init_cfg: mmengine initialisation config of the whole module.
@@ -64,7 +60,6 @@ class OffsetNet(BaseModule):
                  head_channels: int = 64,
                  norm_cfg: dict = dict(type='BN', requires_grad=True),
                  smoothing: float = 0.0,
-                 separable: bool = False,
                  pretrained: Optional[str] = None,
                  init_cfg: Optional[dict] = None) -> None:
         super().__init__(init_cfg=init_cfg)
@@ -82,7 +77,6 @@ class OffsetNet(BaseModule):
                              f'{smoothing}')
         self.out_stride = out_stride
         self.smoothing = float(smoothing)
-        self.separable = separable
         self.backbone = ResNet(
             depth=depth,
             in_channels=in_channels,
@@ -135,12 +129,6 @@ class OffsetNet(BaseModule):
                 x = torch.cat([x, feats[0]], dim=1)
             x = block(x)
         offsets = self.offset_conv(x)
-        if self.separable:
-            offsets = torch.cat([
-                offsets[:, :1].mean(dim=2, keepdim=True).expand_as(
-                    offsets[:, :1]),
-                offsets[:, 1:].mean(dim=3, keepdim=True).expand_as(
-                    offsets[:, 1:])], dim=1)
         if self.smoothing > 0:
             offsets = gaussian_blur(offsets, self.smoothing)
         return offsets

@@ -17,6 +17,7 @@ bounds the nearest distance from above.
 from typing import List, Optional, Tuple
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor
 
 _INF = float('inf')
@@ -31,15 +32,13 @@ def _block_reduce(points: Tensor, branch: int, op) -> Tensor:
     values over ``branch x branch`` blocks of the first two dimensions:
     ``(ceil(H / branch), ceil(W / branch), C)``, ragged far-edge blocks
     included."""
-    out = points
-    for dim in (1, 0):
-        parts = [out[k::branch] if dim == 0 else out[:, k::branch]
-                 for k in range(min(branch, out.shape[dim]))]
-        out = parts[0].clone()
-        for part in parts[1:]:
-            head = out.narrow(dim, 0, part.shape[dim])
-            op(head, part, out=head)
-    return out
+    sign = -1.0 if op is torch.minimum else 1.0
+    x = (sign * points).permute(2, 0, 1)[None]
+    height, width = points.shape[:2]
+    # Repeating the far edge up to whole blocks changes no min or max, and
+    # lets one pooling call reduce every block.
+    x = F.pad(x, (0, -width % branch, 0, -height % branch), mode='replicate')
+    return sign * F.max_pool2d(x, branch)[0].permute(1, 2, 0)
 
 
 class BoundsPyramid:

@@ -25,6 +25,9 @@ boxes                     ``to_zoomed`` (eq. 15-17)    ``to_source``
 ========================  ===========================  ====================
 
 plus ``magnification`` (eq. 9), the differentiable zoom ratio of boxes.
+Grids come from offsets (``from_offsets``, the paper's parametrisation) or
+from per-axis sampling densities (``from_axis_densities``: separable and
+fold-free).
 
 Shapes are ``(h, w)`` pixels. Batches may mix valid sizes inside one padded
 tensor: image ``i`` occupies the top-left ``src_shapes[i]`` of the source
@@ -68,6 +71,26 @@ def _lattice_1d(centres: Tensor) -> Tensor:
     return torch.cat([_extend(centres[:1], centres[1:2]),
                       (centres[:-1] + centres[1:]) / 2,
                       _extend(centres[-1:], centres[-2:-1])])
+
+
+def _axis_positions(density: Tensor, out_sizes: Sequence[int],
+                    src_sizes: Sequence[int], pad: int) -> Tensor:
+    """``(B, n)`` cell densities -> ``(B, pad)`` source positions of the
+    canvas pixel centres along one axis: each valid pixel spans source
+    length proportional to ``1 / density``, the valid pixels spanning the
+    valid source; padding pixels continue with the last pixel's span."""
+    dtype = torch.promote_types(density.dtype, torch.float32)
+    rate = F.interpolate(density.to(dtype)[:, None], size=pad,
+                         mode='linear', align_corners=False)[:, 0]
+    rows = []
+    for i, (n_out, n_src) in enumerate(zip(out_sizes, src_sizes)):
+        span = 1.0 / rate[i, :n_out]
+        span = span * (n_src / span.sum())
+        centres = torch.cumsum(span, 0) - span / 2
+        tail = centres[-1] + span[-1] * torch.arange(
+            1, pad - n_out + 1, dtype=dtype, device=density.device)
+        rows.append(torch.cat([centres, tail]))
+    return torch.stack(rows)
 
 
 def _no_autocast(device: torch.device):
@@ -179,6 +202,59 @@ class ZoomGrid:
                                       mode='bilinear', align_corners=False)
                 half = (src.flip(1) / 2)[:, :, None, None]  # (B, 2[w,h])
                 grid = grid + (dense * half).permute(0, 2, 3, 1)
+        return cls(grid, src_shapes, out_shapes)
+
+    @classmethod
+    def from_axis_densities(cls, density_x: Tensor, density_y: Tensor,
+                            src_shape: Shapes, out_shape: Shapes,
+                            out_pad_shape: Optional[Shape] = None
+                            ) -> 'ZoomGrid':
+        """A separable, fold-free zoom: canvas column ``x`` samples source
+        column ``u(x)`` and canvas row ``y`` source row ``v(y)``.
+
+        Each axis is zoomed by a positive density (sampling rate): a canvas
+        pixel spans source length proportional to ``1 / density`` there,
+        scaled so the valid canvas spans the valid source exactly. ``u``
+        and ``v`` are therefore strictly increasing (no fold), axis-aligned
+        boxes stay axis-aligned boxes (no shear), and equal densities give
+        the uniform resize.
+
+        Args:
+            density_x: ``(B, n)`` positive densities over ``n`` equal cells
+                spanning the padded canvas width (interpolated linearly to
+                its pixels); larger magnifies those columns.
+            density_y: ``(B, m)`` the same over the padded canvas height.
+            src_shape: valid source ``(h, w)``, one for all or one per image.
+            out_shape: valid canvas ``(h, w)``, one for all or one per image.
+            out_pad_shape: ``(H, W)`` of the padded canvas; defaults to the
+                largest ``out_shape``.
+
+        Raises:
+            ValueError: for non-positive or non-finite densities.
+        """
+        for name, d in (('density_x', density_x), ('density_y', density_y)):
+            if d.ndim != 2:
+                raise ValueError(f'{name} must be (B, n), got '
+                                 f'{tuple(d.shape)}')
+            if not bool(torch.isfinite(d).all()) or not bool((d > 0).all()):
+                raise ValueError(
+                    f'{name} must be positive and finite: the zoom network '
+                    'diverged (lower its learning rate or the zoom loss '
+                    'weight, or bound its output)')
+        batch = density_x.shape[0]
+        src_shapes = _as_shapes(src_shape, batch)
+        out_shapes = _as_shapes(out_shape, batch)
+        if out_pad_shape is None:
+            out_pad_shape = (max(h for h, _ in out_shapes),
+                             max(w for _, w in out_shapes))
+        pad_h, pad_w = (int(s) for s in out_pad_shape)
+        with _no_autocast(density_x.device):
+            u = _axis_positions(density_x, [w for _, w in out_shapes],
+                                [w for _, w in src_shapes], pad_w)
+            v = _axis_positions(density_y, [h for h, _ in out_shapes],
+                                [h for h, _ in src_shapes], pad_h)
+        grid = torch.stack([u[:, None, :].expand(-1, pad_h, -1),
+                            v[:, :, None].expand(-1, -1, pad_w)], dim=-1)
         return cls(grid, src_shapes, out_shapes)
 
     @classmethod
