@@ -80,3 +80,38 @@ def test_val_and_test_read_their_own_split():
         assert val.pop('dataset')['pipeline'] == test.pop(
             'dataset')['pipeline'], name
         assert val == test, name
+
+
+RANDOM_WARP = 'fcos_r18-slim_random-warp_512x384_synthetic-drone.py'
+HIRES = 'fcos_r18-slim_uniform_1024x768_synthetic-drone.py'
+
+
+def test_random_warp_is_zoomdet_with_random_offsets_and_no_zoom_loss():
+    zoomdet, control = load(ZOOMDET), load(RANDOM_WARP)
+    pre_z = dict(zoomdet['model'].pop('data_preprocessor'))
+    pre_c = dict(control['model'].pop('data_preprocessor'))
+    assert zoomdet['model'] == control['model']
+    assert pre_c.pop('offset_net')['type'] == 'RandomOffsets'
+    assert pre_z.pop('offset_net')['type'] == 'OffsetNet'
+    assert pre_c.pop('zoom_loss')['loss_weight'] == 0.0
+    pre_z.pop('zoom_loss')
+    assert pre_z == pre_c
+    for key in ('train_dataloader', 'test_dataloader', 'custom_hooks',
+                'optim_wrapper', 'param_scheduler', 'test_evaluator'):
+        assert zoomdet[key] == control[key], key
+
+
+def test_hires_reference_is_uniform_on_twice_the_canvas():
+    uniform, hires = load(UNIFORM), load(HIRES)
+    assert uniform['model'] == hires['model']
+    for split in ('train', 'val', 'test'):
+        steps_u = uniform[f'{split}_dataloader']['dataset']['pipeline']
+        steps_h = hires[f'{split}_dataloader']['dataset']['pipeline']
+        assert [t['type'] for t in steps_u] == [t['type'] for t in steps_h]
+        for t_u, t_h in zip(steps_u, steps_h):
+            if t_u['type'] == 'Resize':
+                assert t_h['scale'] == (1024, 768)
+            else:
+                assert {k: v for k, v in t_u.items() if k != 'backend_args'
+                        } == {k: v for k, v in t_h.items()
+                              if k != 'backend_args'}
