@@ -580,7 +580,7 @@ def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
     parser.add_argument('--split', choices=('test', 'val'), default='test',
                         help='the split scored: test reports, val chooses')
     parser.add_argument('--seeds', type=int, nargs='+', default=[0, 1, 2])
-    parser.add_argument('--iters', type=int, default=800,
+    parser.add_argument('--iters', type=int, default=600,
                         help='iterations of a row with factor 1')
     parser.add_argument('--methods', nargs='+', default=list(DEFAULT_METHODS),
                         help=f'rows to run, of {list(METHODS)} and --method')

@@ -1,22 +1,35 @@
 # ZoomDet on the synthetic drone benchmark: the uniform config, with the
 # same 512 x 384 canvas sampled by the learned zoom from the full frame.
 #
-# Choices (measured at seed 0, 600 iterations; see the README):
+# Choices, each measured on the val split (seed 0, 600 iterations; uniform
+# scores AP 22.2 / AP75 17.3 / AP_s 21.0 / AP_m 55.7 there; the commands
+# and the whole table are in the README):
+# - field='separable': the offset network's two channels are per-column and
+#   per-row log sampling densities (ZoomGrid.from_axis_densities), so the
+#   zoom can neither fold nor shear: a zoomed box is still a tight box. The
+#   free offset field grows a bulge on every bright blob and scored AP 1.8.
+# - detection_grad=False: the zoom loss alone trains the offset network.
+#   With the detection loss back-propagated through the warp as well, its
+#   noisy gradient keeps the field moving from step to step (AdamW takes a
+#   step of about the learning rate whatever the gradient's size) and the
+#   detector never learns to regress the boxes: the separable field with
+#   it scored AP 3.0, without it AP 28.6 (AP75 22.6, AP_s 28.2, AP_m 57.1).
+#   It also saves the backward pass through the warp and the stem.
+# - offset_input='area' (the default): the offset network sees the frame
+#   box-filtered 6x down, where a 4 px object is still a faint blob; point
+#   sampling skips most of them.
 # - OffsetNet: a quarter-width ResNet-18 stem + 2 stages (base_channels=16),
-#   random init like the detector, fed the uniform canvas downsampled 2x
-#   (the paper's input). Fed the full canvas (downsample=1) its stride-8
-#   field is fine enough to put a bulge on every blob, objects and look-
-#   alikes alike: ZR_s 2.17 but AP 16.2 (uniform 22.2).
+#   random init like the detector, on the canvas downsampled 2x.
 # - box_transform='exact': 'nearest' snaps GT corners to canvas pixel
 #   corners, a large error on boxes of 1-6 canvas pixels.
 # - the zoom loss on small boxes only (size_range, as the authors' code).
-# - the offset network's lr is a tenth of the detector's: at 0.3x the zoom
-#   is stronger (ZR_s 1.61) and AP lower (21.3 against 23.6).
 _base_ = './fcos_r18-slim_uniform_512x384_synthetic-drone.py'
 model = dict(data_preprocessor=dict(
     type='ZoomDetDataPreprocessor',
     offset_net=dict(type='OffsetNet', base_channels=16),
     zoom_loss=dict(type='ZoomLoss', size_range=(0, 32)),
+    field='separable',
+    detection_grad=False,
     box_transform='exact',
     downsample=2.0))
 custom_hooks = [dict(type='BoxWarpHook')]

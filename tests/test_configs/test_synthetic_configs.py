@@ -95,6 +95,8 @@ def test_random_warp_is_zoomdet_with_random_offsets_and_no_zoom_loss():
     assert pre_z.pop('offset_net')['type'] == 'OffsetNet'
     assert pre_c.pop('zoom_loss')['loss_weight'] == 0.0
     pre_z.pop('zoom_loss')
+    assert (pre_z.pop('field'), pre_c.pop('field')) == ('separable',
+                                                        'offsets')
     assert pre_z == pre_c
     for key in ('train_dataloader', 'test_dataloader', 'custom_hooks',
                 'optim_wrapper', 'param_scheduler', 'test_evaluator'):
