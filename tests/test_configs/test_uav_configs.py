@@ -65,7 +65,9 @@ def class_heads(model) -> List:
 
 
 def is_zoomdet(path: str) -> bool:
-    return '_zoomdet' in osp.basename(path)
+    """Whether the config zooms: ZoomDet's, or the random-warp control's."""
+    return any(part in osp.basename(path)
+               for part in ('_zoomdet', '_random-warp'))
 
 
 def test_every_uav_config_exists():
