@@ -1,8 +1,8 @@
 # Two commands do all set-up on a fresh machine (see README):
 #   make demo       the main job: uniform vs ZoomDet on synthetic drone
-#                   data, one seed, about 15 minutes on 2 CPU cores
+#                   data, one seed, about 11 minutes on 2 CPU cores
 #   make test       the test suite
-#   make benchmark  the longer comparison (2 seeds, within 90 minutes)
+#   make benchmark  the comparison (3 seeds, 4 rows, about 65 minutes)
 # Both install the environment on first use; later runs skip the install.
 VENV  ?= .venv
 PY    := $(VENV)/bin/python
