@@ -1,6 +1,6 @@
 # Two commands do all set-up on a fresh machine (see README):
 #   make demo       the main job: uniform vs ZoomDet on synthetic drone
-#                   data, one seed, about 11 minutes on 2 CPU cores
+#                   data, one seed, about 12 minutes on 2 CPU cores
 #   make test       the test suite
 #   make benchmark  the comparison (3 seeds, 4 rows, about 65 minutes)
 # Both install the environment on first use; later runs skip the install.
