@@ -16,7 +16,7 @@ from typing import Dict
 
 import torch
 
-from zoomdet_mm.apis.cost import sync, time_round_robin
+from zoomdet_mm.apis.cost import time_round_robin
 from zoomdet_mm.structures import ZoomGrid, zoom_loss
 
 CANVAS = (800, 1333)

@@ -46,7 +46,6 @@ class OffsetNet(BaseModule):
             independently of how fine the input is: a field that varies
             within an object's extent shears it, and no axis-aligned box
             then fits it.
-
         pretrained: a local checkpoint of the ResNet (e.g. torchvision's
             ImageNet weights), loaded by ``init_weights``, never at build.
         init_cfg: mmengine initialisation config of the whole module.
