@@ -20,11 +20,14 @@ Forward and backward of every mapping stand side by side:
 ========================  ===========================  ====================
 what                      source -> zoomed             zoomed -> source
 ========================  ===========================  ====================
-pixels                    ``warp`` (resampling)        (the grid itself)
+pixels                    ``warp`` (resampling)        ``unwarp``
+points                    ``points_to_zoomed``         ``points_to_source``
 boxes                     ``to_zoomed`` (eq. 15-17)    ``to_source``
 ========================  ===========================  ====================
 
-plus ``magnification`` (eq. 9), the differentiable zoom ratio of boxes.
+plus ``magnification`` (eq. 9), the differentiable zoom ratio of boxes, and
+``box_magnification``, the area ratio of their transformed boxes (the
+paper's ZR metric).
 Grids come from offsets (``from_offsets``, the paper's parametrisation) or
 from per-axis sampling densities (``from_axis_densities``: separable and
 fold-free).
@@ -34,6 +37,7 @@ tensor: image ``i`` occupies the top-left ``src_shapes[i]`` of the source
 tensor and the top-left ``out_shapes[i]`` of the canvas; padding is never
 sampled and the canvas padding is left at ``padding_value``.
 """
+import math
 from typing import List, Optional, Sequence, Tuple, Union
 
 import torch
@@ -336,19 +340,26 @@ class ZoomGrid:
     # ------------------------------------------------------------------
     # pixels: source -> zoomed
     # ------------------------------------------------------------------
-    def warp(self, images: Tensor, padding_value: float = 0.0) -> Tensor:
-        """Bilinear resampling of source images onto the canvas.
+    def warp(self, images: Tensor, padding_value: float = 0.0,
+             mode: str = 'bilinear') -> Tensor:
+        """Resampling of source images onto the canvas.
 
         Args:
             images: ``(B, C, H_src_pad, W_src_pad)``; image ``i`` valid in
                 its top-left ``src_shapes[i]``.
             padding_value: written to the canvas outside each valid region.
+            mode: ``'bilinear'`` (images) or ``'nearest'`` (label maps and
+                masks: each canvas pixel takes the source pixel its centre
+                falls in, so labels are never blended).
 
         Returns:
             ``(B, C, H_pad, W_pad)`` in ``promote(images.dtype, float32)``.
             Samples beyond the outermost source pixel centres take the edge
             pixel (as ``F.interpolate`` does), never padding.
         """
+        if mode not in ('bilinear', 'nearest'):
+            raise ValueError(f"warp mode must be 'bilinear' or 'nearest', "
+                             f'got {mode!r}')
         if images.ndim != 4 or images.shape[0] != len(self):
             raise ValueError(f'images must be ({len(self)}, C, H, W), got '
                              f'{tuple(images.shape)}')
@@ -368,12 +379,67 @@ class ZoomGrid:
             norm = torch.stack([pixel_to_normalized(grid[..., 0], pad_w),
                                 pixel_to_normalized(grid[..., 1], pad_h)],
                                dim=-1)
-            out = F.grid_sample(images.to(dtype), norm, mode='bilinear',
+            out = F.grid_sample(images.to(dtype), norm, mode=mode,
                                 padding_mode='border', align_corners=False)
         for i, (h, w) in enumerate(self.out_shapes):
             out[i, :, h:, :] = padding_value
             out[i, :, :, w:] = padding_value
         return out
+
+    def unwarp(self, index: int, canvas: Tensor, mode: str = 'bilinear',
+               size: Optional[Shape] = None, step: int = 4) -> Tensor:
+        """Resampling of canvas images back onto image ``index``'s source
+        (the inverse of ``warp``: predicted masks and segmentation maps).
+
+        Each output pixel centre takes the canvas value at its preimage
+        under the grid: ``points_to_zoomed(mode='exact')`` on a lattice of
+        every ``step``-th output pixel centre (both outermost centres
+        included), interpolated bilinearly in between. Source points the
+        canvas does not show take the nearest canvas pixel.
+
+        Args:
+            index: the image of the batch.
+            canvas: ``(N, C, h, w)``: ``N`` maps on image ``index``'s valid
+                canvas ``out_shapes[index]`` (``h, w``).
+            mode: ``'bilinear'`` (probabilities) or ``'nearest'`` (labels).
+            size: ``(H, W)`` of the output: the source resized uniformly to
+                it (e.g. the original image); ``None``: the source.
+            step: the spacing of the exactly inverted lattice, in output
+                pixels (1: every pixel).
+
+        Returns:
+            ``(N, C, H, W)`` in ``promote(canvas.dtype, float32)``.
+        """
+        if mode not in ('bilinear', 'nearest'):
+            raise ValueError(f"unwarp mode must be 'bilinear' or 'nearest', "
+                             f'got {mode!r}')
+        (hs, ws), (ho, wo) = self.src_shapes[index], self.out_shapes[index]
+        if canvas.ndim != 4 or tuple(canvas.shape[-2:]) != (ho, wo):
+            raise ValueError(f'canvas must be (N, C, {ho}, {wo}), got '
+                             f'{tuple(canvas.shape)}')
+        H, W = (hs, ws) if size is None else (int(size[0]), int(size[1]))
+        dtype = torch.promote_types(canvas.dtype, self.grid.dtype)
+        device = self.grid.device
+        ny, nx = (max(2, math.ceil((n - 1) / step) + 1) for n in (H, W))
+        ys = torch.linspace(0.5, H - 0.5, ny, dtype=dtype, device=device)
+        xs = torch.linspace(0.5, W - 0.5, nx, dtype=dtype, device=device)
+        lattice = torch.stack(torch.meshgrid(xs * (ws / W), ys * (hs / H),
+                                             indexing='xy'),
+                              dim=-1).reshape(-1, 2)
+        with torch.no_grad(), _no_autocast(device):
+            zoomed = self.points_to_zoomed(index, lattice, mode='exact')
+            zoomed = zoomed.to(dtype).reshape(1, ny, nx, 2).permute(
+                0, 3, 1, 2)
+            # the lattice's outer points are the outermost pixel centres
+            dense = F.interpolate(zoomed, size=(H, W), mode='bilinear',
+                                  align_corners=True)[0].permute(1, 2, 0)
+            norm = torch.stack([pixel_to_normalized(dense[..., 0], wo),
+                                pixel_to_normalized(dense[..., 1], ho)],
+                               dim=-1)
+            return F.grid_sample(
+                canvas.to(device=device, dtype=dtype),
+                norm[None].expand(canvas.shape[0], -1, -1, -1), mode=mode,
+                padding_mode='border', align_corners=False)
 
     # ------------------------------------------------------------------
     # points: zoomed -> source (bilinear, extended) and its inverse
@@ -585,6 +651,32 @@ class ZoomGrid:
         self._check_boxes(boxes)
         return [self._magnification(i, b, min_size)
                 for i, b in enumerate(boxes)]
+
+    def box_magnification(self, boxes: Sequence[Tensor],
+                          mode: str = 'exact') -> List[Tensor]:
+        """The paper's ZR of source boxes: the area of each transformed box
+        (``to_zoomed``, ``mode``) over its area under the plain resize, so
+        the uniform resize gives 1.0 (not differentiable).
+
+        Unlike ``magnification`` (the share of canvas pixels that sample
+        the box), this reads only the two corners, so it is blind to what
+        the zoom does inside a box, and counts the whole box even when the
+        canvas does not show part of it.
+
+        Args:
+            boxes: per image, ``(N_i, 4)`` xyxy source boxes (clipped to the
+                image, held at one source pixel).
+            mode: the forward transform, ``'exact'`` or ``'nearest'``.
+
+        Returns:
+            per image, ``(N_i,)`` area ratios.
+        """
+        self._check_boxes(boxes)
+        held = [clip_and_hold(b.detach().to(self.grid.dtype), h, w, 1.0)
+                for b, (h, w) in zip(boxes, self.src_shapes)]
+        zoomed = self.to_zoomed(held, mode=mode, min_size=0.0)
+        return [box_area(z) * math.prod(self.uniform_scale(i)) / box_area(b)
+                for i, (b, z) in enumerate(zip(held, zoomed))]
 
     def _magnification(self, index: int, boxes: Tensor,
                        min_size: float) -> Tensor:
