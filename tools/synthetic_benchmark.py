@@ -289,7 +289,8 @@ def _value(row: dict, key: str, scale: float) -> float:
 # ----------------------------------------------------------------------
 def build_model(cfg: Config, checkpoint: Optional[str] = None):
     """The config's detector (initialised, or loaded from ``checkpoint``),
-    with the box-warp hook attached where it zooms."""
+    with the box-warp hook attached where it zooms (predictions keep their
+    grid, for the pictures)."""
     init_default_scope(cfg.get('default_scope', 'mmdet'))
     model = MODELS.build(cfg.model)
     model.init_weights()
@@ -297,7 +298,7 @@ def build_model(cfg: Config, checkpoint: Optional[str] = None):
         load_checkpoint(model, checkpoint, map_location='cpu',
                         logger='silent')
     if isinstance(model.data_preprocessor, ZoomDetDataPreprocessor):
-        zoomdet_mm.attach(model)
+        zoomdet_mm.attach(model, keep_grid=True)
     return model
 
 

@@ -73,7 +73,7 @@ def test_predictions_come_back_through_the_grid(tiny_coco, tmp_path):
     cfg = zoomdet_cfg('faster_rcnn', tiny_coco, str(tmp_path))
     model = build_detector(cfg).eval()
     model.data_preprocessor.offset_net = FixedOffsets(radial_offsets())
-    zoomdet_mm.attach(model)
+    zoomdet_mm.attach(model, keep_grid=True)
     batch = first_batch(cfg, 'test', batch_size=2)
     source_meta = [dict(s.metainfo) for s in batch['data_samples']]
     with torch.no_grad():

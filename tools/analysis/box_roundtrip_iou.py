@@ -27,7 +27,7 @@ do (GT boxes in original-image pixels).
 
 Example::
 
-    CFG=configs/uav/uavdt/retinanet_r50_fpn_zoomdet_4xb4-24e_uavdt.py
+    CFG=configs/uav/uavdt/retinanet_r50_fpn_zoomdet_4xb2-24e_uavdt.py
     python tools/analysis/box_roundtrip_iou.py --config $CFG \\
         --checkpoint work_dirs/$(basename $CFG .py)/epoch_24.pth \\
         --split val --max-images 200 --out outputs/roundtrip_iou.png
@@ -100,7 +100,7 @@ def measure(model: nn.Module, dataset: BaseDataset, num_images: int
         sample = data['data_samples'][0]
         sx, sy = sample.zoom_source_meta['scale_factor']
         scale = torch.tensor([sx, sy, sx, sy], dtype=torch.float64)
-        height, width = sample.ori_shape
+        height, width = sample.zoom_source_meta['ori_shape'][:2]
         gt = clip_and_hold(box_tensor(sample.gt_instances.bboxes).cpu()
                            .double(), height, width, min_size=0.0)
         areas.append(box_area(gt))

@@ -32,7 +32,7 @@ non-uniform zoom.
 
 Example::
 
-    CFG=configs/uav/uavdt/retinanet_r50_fpn_zoomdet_4xb4-24e_uavdt.py
+    CFG=configs/uav/uavdt/retinanet_r50_fpn_zoomdet_4xb2-24e_uavdt.py
     python tools/analysis/visualize_zoom.py --config $CFG \\
         --image ../shared/data/terrain2.png \\
         --ann ../shared/data/terrain2_coco.json \\
@@ -92,7 +92,7 @@ def load_zoomdet(config: str, checkpoint: Optional[str],
         raise ValueError(f'{config} is not a ZoomDet config: its data '
                          'preprocessor is '
                          f'{type(model.data_preprocessor).__name__}')
-    zoomdet_mm.attach(model)
+    zoomdet_mm.attach(model, keep_grid=True)
     return model.eval()
 
 

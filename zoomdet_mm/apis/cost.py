@@ -57,7 +57,7 @@ def count_flops(model: nn.Module, batch: dict) -> Dict[str, float]:
         model.forward = forward
     flops = float(info['flops'])
     pre = model.data_preprocessor
-    if isinstance(pre, ZoomDetDataPreprocessor):
+    if isinstance(pre, ZoomDetDataPreprocessor) and pre.enabled:
         sample = data['data_samples'][0]
         source = batch['inputs'][0][None].float()
         small = pre.offset_input(source, [tuple(source.shape[-2:])],

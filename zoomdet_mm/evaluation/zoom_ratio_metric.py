@@ -14,22 +14,32 @@ SIZE_BUCKETS: Tuple[Tuple[str, float, float], ...] = (
 
 @METRICS.register_module()
 class ZoomRatioMetric(BaseMetric):
-    """Mean zoom ratio of GT boxes by COCO size: ``ZR_s``, ``ZR_m``, ``ZR_l``
-    (paper Tables 1-2).
+    """Mean zoom ratios of GT boxes by COCO size (paper Tables 1-2).
 
-    A box's zoom ratio is ``ZoomGrid.magnification``: its area on the zoomed
-    canvas over its area under the plain resize, so a uniform model scores
-    1.00 (a sample that was not zoomed, i.e. has no ``zoom_grid``, counts
-    1.0 per box). Buckets are measured on the GT box area in original-image
-    pixels with half-open edges: small ``< 32^2``, medium ``[32^2, 96^2)``,
-    large ``>= 96^2`` (each box in one bucket; COCOeval's closed ranges
-    count a box of exactly 32^2 in both small and medium). A bucket without
-    boxes reports -1. Ignored boxes (``ignored_instances``) are left out.
+    Two ratios per box, both relative to the plain resize (a uniform model
+    scores 1.00; a sample that was not zoomed counts 1.0 per box):
+
+    - ``ZRbox_s / _m / _l`` and ``ZRbox``: the paper's ZR, "the box area
+      after zooming divided by the original box area": the area of the
+      transformed box (``ZoomGrid.box_magnification``, exact transform).
+    - ``ZR_s / _m / _l`` and ``ZR``: the mask ratio of eq. 9 that the zoom
+      loss trains (``ZoomGrid.magnification``): the share of canvas pixels
+      that sample the box. It sees what happens inside a box and is 0 for
+      a box the canvas does not show, where the box ratio reads only the
+      two corners.
+
+    The ratios are computed by the box-warp hook when it maps the
+    predictions back (``zoom_gt_ratios``: it then releases the grid), or
+    here from a kept ``zoom_grid``. Buckets are measured on the GT box area
+    in original-image pixels with half-open edges: small ``< 32^2``, medium
+    ``[32^2, 96^2)``, large ``>= 96^2`` (each box in one bucket; COCOeval's
+    closed ranges count a box of exactly 32^2 in both small and medium). A
+    bucket without boxes reports -1. Ignored boxes (``ignored_instances``)
+    are left out.
 
     GT boxes are read from each sample's ``gt_instances`` in original-image
     coordinates, as mmdet's test pipelines give them (annotations loaded
-    after the resize), and mapped to the zoom's source by the sample's
-    ``scale_factor``. Results are gathered across ranks by ``BaseMetric``.
+    after the resize). Results are gathered across ranks by ``BaseMetric``.
 
     Use beside CocoMetric::
 
@@ -47,26 +57,41 @@ class ZoomRatioMetric(BaseMetric):
             boxes = torch.as_tensor(boxes, dtype=torch.float32).reshape(-1, 4)
             areas = ((boxes[:, 2] - boxes[:, 0]).clamp(min=0)
                      * (boxes[:, 3] - boxes[:, 1]).clamp(min=0))
+            ratios = sample.get('zoom_gt_ratios')
             grid = sample.get('zoom_grid')
-            if grid is None:
-                ratios = torch.ones(len(boxes))
-            else:
+            if ratios is None and grid is not None:
                 sx, sy = sample.get('scale_factor', (1.0, 1.0))
-                source = boxes * boxes.new_tensor([sx, sy, sx, sy])
+                source = [(boxes * boxes.new_tensor([sx, sy, sx, sy])).to(
+                    grid.grid.device)]
                 with torch.no_grad():
-                    ratios = grid.magnification([source.to(
-                        grid.grid.device)])[0].cpu()
-            self.results.append((areas.numpy(), ratios.float().numpy()))
+                    ratios = dict(mask=grid.magnification(source)[0],
+                                  box=grid.box_magnification(source)[0])
+            if ratios is None:
+                mask = box = torch.ones(len(boxes))
+            else:
+                mask, box = ratios['mask'], ratios['box']
+                if len(mask) != len(boxes) or len(box) != len(boxes):
+                    raise ValueError(
+                        f'zoom_gt_ratios hold {len(mask)} ratios for '
+                        f'{len(boxes)} GT boxes: the GT changed after the '
+                        'box-warp hook computed them')
+            self.results.append((areas.numpy(), _numpy(mask), _numpy(box)))
 
     def compute_metrics(self, results: List[tuple]) -> Dict[str, float]:
-        areas = np.concatenate([a for a, _ in results]) if results else \
-            np.zeros(0)
-        ratios = np.concatenate([r for _, r in results]) if results else \
-            np.zeros(0)
+        def column(k: int) -> np.ndarray:
+            return np.concatenate([r[k] for r in results]) if results else \
+                np.zeros(0)
+
+        areas = column(0)
         metrics = {}
-        for name, lo, hi in SIZE_BUCKETS:
-            chosen = (areas >= lo) & (areas < hi)
-            metrics[f'ZR_{name}'] = float(ratios[chosen].mean()) \
-                if chosen.any() else -1.0
-        metrics['ZR'] = float(ratios.mean()) if len(ratios) else -1.0
+        for prefix, ratios in (('ZR', column(1)), ('ZRbox', column(2))):
+            for name, lo, hi in SIZE_BUCKETS:
+                chosen = (areas >= lo) & (areas < hi)
+                metrics[f'{prefix}_{name}'] = float(ratios[chosen].mean()) \
+                    if chosen.any() else -1.0
+            metrics[prefix] = float(ratios.mean()) if len(ratios) else -1.0
         return metrics
+
+
+def _numpy(values) -> np.ndarray:
+    return torch.as_tensor(values).detach().float().cpu().numpy()

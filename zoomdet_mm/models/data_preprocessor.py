@@ -1,14 +1,20 @@
 """ZoomDetDataPreprocessor: zooms every batch before any mmdet detector."""
+import copy
 import math
+import weakref
 from contextlib import contextmanager
 from typing import Dict, Iterator, List, Optional, Sequence, Tuple
 
+import numpy as np
 import torch
+import torch.nn as nn
 import torch.nn.functional as F
 from mmdet.models.data_preprocessors import DetDataPreprocessor
 from mmdet.registry import MODELS
 from mmdet.structures import DetDataSample
 from mmdet.structures.bbox import BaseBoxes
+from mmdet.structures.mask import BitmapMasks, PolygonMasks
+from mmengine.structures import InstanceData
 from torch import Tensor
 
 from ..structures import ZoomGrid
@@ -18,7 +24,7 @@ Shape = Tuple[int, int]
 #: The metainfo keys of the canvas that the zoom rewrites; their source
 #: values are kept under ``zoom_source_meta`` and restored on prediction.
 _CANVAS_KEYS = ('img_shape', 'pad_shape', 'batch_input_shape',
-                'scale_factor')
+                'scale_factor', 'ori_shape')
 
 _NO_HOOK = ('ZoomDetDataPreprocessor zooms the images, but no BoxWarpHook is '
             'attached to the detector, so {what}. Add '
@@ -27,6 +33,22 @@ _NO_HOOK = ('ZoomDetDataPreprocessor zooms the images, but no BoxWarpHook is '
             'zoomdet_mm.attach(model) after init_detector / before '
             'DetInferencer use, or set '
             'data_preprocessor.enabled=False for the plain detector.')
+
+_NO_IMG_SHAPE = ("ZoomDetDataPreprocessor needs each data sample's img_shape "
+                 '(the valid image inside the padded batch) to zoom it; '
+                 'samples {missing} have none. Pack it with PackDetInputs '
+                 "(keep 'img_shape' in its meta_keys), or set it with "
+                 'sample.set_metainfo(dict(img_shape=(h, w))).')
+
+_NONDETERMINISTIC = (
+    'torch.use_deterministic_algorithms(True) (mmengine: randomness='
+    "dict(deterministic=True)) is set, but the zoom's training step on "
+    '{device} backpropagates through grid_sample, which has no '
+    'deterministic CUDA backward: PyTorch would stop at the first '
+    'backward. Set model.data_preprocessor.detection_grad=False (the '
+    'detection loss then does not reach the offsets through the warp), or '
+    'randomness=dict(deterministic=False), or '
+    'torch.use_deterministic_algorithms(True, warn_only=True).')
 
 #: Added to the global seed for the zoom modules' own random stream, so that
 #: building them leaves the detector's initialisation untouched.
@@ -171,22 +193,69 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
         if box_transform not in ('nearest', 'exact'):
             raise ValueError("ZoomDetDataPreprocessor box_transform must be "
                              f"'nearest' or 'exact', got {box_transform!r}")
-        # The parent runs batch augments inside its forward; here they must
-        # see the zoomed canvas and its boxes, so they move aside.
-        self.canvas_augments, self.batch_augments = self.batch_augments, None
-        with zoom_random_stream():
-            self.offset_net = MODELS.build(offset_net)
-            self.offset_jitter = None if offset_jitter is None else \
-                MODELS.build(offset_jitter)
-        self.zoom_loss = MODELS.build(zoom_loss)
+        self.enabled = enabled
+        # Disabled, nothing is built: no parameter that DDP
+        # (find_unused_parameters=False) would find unused.
+        self.offset_net: Optional[nn.Module] = None
+        self.offset_jitter: Optional[nn.Module] = None
+        self.zoom_loss: Optional[nn.Module] = None
+        if enabled:
+            with zoom_random_stream():
+                self.offset_net = MODELS.build(offset_net)
+                self.offset_jitter = None if offset_jitter is None else \
+                    MODELS.build(offset_jitter)
+            self.zoom_loss = MODELS.build(zoom_loss)
         self.downsample = float(downsample)
         self.offset_input_mode = offset_input
         self.field = field
         self.max_axis_zoom = float(max_axis_zoom)
         self.box_transform = box_transform
         self.detection_grad = detection_grad
-        self.enabled = enabled
-        self.hook_attached = False
+        # (weak reference to the detector, id of its box-warp forward hook)
+        self._hook: Optional[Tuple[weakref.ref, int]] = None
+
+    # ------------------------------------------------------------------
+    # the box-warp hook: installed by zoomdet_mm.attach, checked here
+    # ------------------------------------------------------------------
+    def bind_hook(self, detector: Optional[nn.Module],
+                  hook_id: Optional[int] = None) -> None:
+        """Record the detector forward hook that completes this zoom
+        (``attach`` calls it; ``None`` forgets it)."""
+        self._hook = None if detector is None else (weakref.ref(detector),
+                                                    hook_id)
+
+    @property
+    def hook_attached(self) -> bool:
+        """Whether the box-warp hook is installed on its detector now: a
+        hook dropped by ``handle.remove()`` (or a replaced
+        ``_forward_hooks``) reads False."""
+        if self._hook is None:
+            return False
+        detector, hook_id = self._hook[0](), self._hook[1]
+        return detector is not None and hook_id in detector._forward_hooks
+
+    def __getstate__(self) -> dict:
+        # A weak reference cannot be pickled; an unpickled model needs a new
+        # attach() (its hook is there, the binding is not).
+        state = super().__getstate__()
+        state['_hook'] = None
+        return state
+
+    def __deepcopy__(self, memo: dict) -> 'ZoomDetDataPreprocessor':
+        # A copied detector (e.g. an EMA model) copies its hook too: bind
+        # the copy to the copied detector, found in the memo, or (a
+        # preprocessor copied alone) to the same detector.
+        new = self.__class__.__new__(self.__class__)
+        memo[id(self)] = new
+        for key, value in self.__dict__.items():
+            if key != '_hook':
+                new.__dict__[key] = copy.deepcopy(value, memo)
+        new._hook = None
+        if self._hook is not None:
+            detector = self._hook[0]()
+            if detector is not None:
+                new.bind_hook(memo.get(id(detector), detector), self._hook[1])
+        return new
 
     def init_weights(self) -> None:
         """mmengine initialises a detector's children that define this:
@@ -198,36 +267,55 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
     # ------------------------------------------------------------------
     def forward(self, data: dict, training: bool = False) -> dict:
         if not self.enabled:
+            return super().forward(data=data, training=training)
+        samples = data.get('data_samples')
+        if samples is None:
+            raise ValueError(_NO_IMG_SHAPE.format(missing='(all: no '
+                                                  'data_samples given)'))
+        missing = [i for i, s in enumerate(samples) if 'img_shape' not in s]
+        if missing:
+            raise ValueError(_NO_IMG_SHAPE.format(missing=missing))
+        if not self.hook_attached:
+            raise RuntimeError(_NO_HOOK.format(
+                what='the zoom loss would be dropped' if training else
+                'predictions would stay in the zoomed space'))
+        with self._raw_source():
             data = super().forward(data=data, training=training)
-            inputs, samples = data['inputs'], data['data_samples']
-        else:
-            if data.get('data_samples') is None:
-                raise ValueError('ZoomDetDataPreprocessor needs the data '
-                                 'samples (their img_shape) to zoom')
-            if not self.hook_attached:
-                raise RuntimeError(_NO_HOOK.format(
-                    what='the zoom loss would be dropped' if training else
-                    'predictions would stay in the zoomed space'))
-            with self._raw_source():
-                data = super().forward(data=data, training=training)
-            inputs, samples = data['inputs'], data['data_samples']
-            inputs = self.zoom(inputs, samples, training)
-        if training and self.canvas_augments is not None:
-            for augment in self.canvas_augments:
+        inputs, samples = data['inputs'], data['data_samples']
+        if training:
+            self.check_deterministic(inputs.device)
+        inputs = self.zoom(inputs, samples, training)
+        # batch augments (e.g. BatchSyncRandomResize) see the canvas and
+        # its boxes, as they see the plain detector's input
+        if training and self.batch_augments is not None:
+            for augment in self.batch_augments:
                 inputs, samples = augment(inputs, samples)
         return {'inputs': inputs, 'data_samples': samples}
 
     @contextmanager
     def _raw_source(self) -> Iterator[None]:
-        """The parent's forward without its channel conversion and
-        normalisation (cast, padding and stacking only): ``normalize``
-        does both after the resampling, on far fewer pixels."""
-        saved = self._channel_conversion, self._enable_normalize
+        """The parent's forward without its channel conversion,
+        normalisation and batch augments (cast, padding and stacking only):
+        ``normalize`` does the first two after the resampling, on far fewer
+        pixels, and the augments follow the zoom."""
+        saved = (self._channel_conversion, self._enable_normalize,
+                 self.batch_augments)
         self._channel_conversion = self._enable_normalize = False
+        self.batch_augments = None
         try:
             yield
         finally:
-            self._channel_conversion, self._enable_normalize = saved
+            (self._channel_conversion, self._enable_normalize,
+             self.batch_augments) = saved
+
+    def check_deterministic(self, device: torch.device) -> None:
+        """Fail before the first step, with the fixes, where deterministic
+        algorithms are demanded but the warp's backward has none (CUDA
+        ``grid_sample``; CPU's is deterministic)."""
+        if (torch.device(device).type == 'cuda' and self.detection_grad
+                and torch.are_deterministic_algorithms_enabled()
+                and not torch.is_deterministic_algorithms_warn_only_enabled()):
+            raise RuntimeError(_NONDETERMINISTIC.format(device=device))
 
     def normalize(self, images: Tensor, shapes: Sequence[Shape]) -> Tensor:
         """``(B, C, H, W)`` resampled raw images -> the channel order and
@@ -298,8 +386,8 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
             inputs: ``(B, C, H, W)`` raw (un-normalised), padded source
                 batch.
             samples: their data samples (updated in place).
-            training: whether GT boxes move to the canvas and the zoom
-                ratios for the loss are kept.
+            training: whether the GT (boxes, masks, semantic maps) moves to
+                the canvas and the zoom ratios for the loss are kept.
 
         Returns:
             ``(B, C, H_canvas_pad, W_canvas_pad)`` canvas batch.
@@ -317,32 +405,44 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
         canvas = self.normalize((grid if self.detection_grad else kept).warp(
             inputs, padding_value=self.pad_value), canvas_shapes)
         if training:
-            self._zoom_instances(grid, samples)
+            self._zoom_instances(grid, kept, samples)
+            self._zoom_pixel_labels(kept, samples)
         for i, sample in enumerate(samples):
             source_meta = {k: sample.metainfo[k] for k in _CANVAS_KEYS
                            if k in sample.metainfo}
             source_meta.setdefault('scale_factor', (1.0, 1.0))
+            # ori_shape too: mask and semantic heads paste their outputs
+            # at ori_shape, which must be the canvas the boxes live in
             sample.set_metainfo(dict(
                 zoom_grid=kept[i],
                 zoom_source_meta=source_meta,
                 img_shape=canvas_shapes[i],
+                ori_shape=canvas_shapes[i],
                 pad_shape=self._padded(canvas_shapes[i]),
                 batch_input_shape=canvas_pad,
                 scale_factor=(1.0, 1.0)))
         return canvas
 
-    def _zoom_instances(self, grid: ZoomGrid,
+    def _zoom_instances(self, grid: ZoomGrid, kept: ZoomGrid,
                         samples: List[DetDataSample]) -> None:
+        """GT boxes (and instance masks) -> canvas; pending zoom ratios
+        (differentiable through ``grid``); boxes the canvas does not show
+        -> ``ignored_instances``."""
         gt = [_box_tensor(s.gt_instances.bboxes) for s in samples]
-        # loss boxes chosen by their size in original-image pixels
-        sizes = []
-        for s, b in zip(samples, gt):
+        ratios = grid.magnification(gt)
+        for s, b, m in zip(samples, gt, ratios):
+            # loss boxes chosen by their size in original-image pixels
             sx, sy = s.metainfo.get('scale_factor', (1.0, 1.0))
             wh = (b[:, 2:] - b[:, :2]).clamp(min=0) / b.new_tensor([sx, sy])
-            sizes.append(wh.prod(dim=1).sqrt())
-        chosen = [b[self.zoom_loss.applies_to(z)] for b, z in zip(gt, sizes)]
-        for s, m in zip(samples, grid.magnification(chosen)):
-            s.set_metainfo(dict(zoom_ratios=PendingZoomRatios(m)))
+            chosen = self.zoom_loss.applies_to(wh.prod(dim=1).sqrt())
+            s.set_metainfo(dict(zoom_ratios=PendingZoomRatios(m[chosen])))
+            # No canvas pixel's footprint reaches these boxes (e.g. a
+            # border strip the field pulled in): trained as positives they
+            # would be minimum-size boxes at the canvas edge.
+            unseen = (m.detach() <= 0).to(b.device)
+            s.set_metainfo(dict(zoom_unseen=int(unseen.sum())))
+            if unseen.any():
+                _move_to_ignored(s, unseen)
         for key in ('gt_instances', 'ignored_instances'):
             if not any(key in s for s in samples):
                 continue
@@ -354,14 +454,77 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
                 if key in s:
                     getattr(s, key).bboxes = _like(b, z.to(
                         _box_tensor(b).dtype))
+        for i, s in enumerate(samples):
+            if 'masks' in s.gt_instances:
+                s.gt_instances.masks = self._zoom_masks(
+                    kept, i, s.gt_instances.masks)
+
+    def _canvas_extent(self, grid: ZoomGrid, index: int,
+                       padded: bool) -> Shape:
+        return grid.out_pad_shape if padded else grid.out_shapes[index]
+
+    def _zoom_masks(self, grid: ZoomGrid, index: int, masks):
+        """Instance masks of image ``index`` -> its canvas: bitmaps by
+        nearest resampling, polygons through the box transform's point
+        map (``box_transform``). Padded to the batch canvas when
+        ``pad_mask`` (as the parent pads them)."""
+        h, w = self._canvas_extent(grid, index, self.pad_mask)
+        if isinstance(masks, PolygonMasks):
+            zoomed = [[grid.points_to_zoomed(
+                index, torch.as_tensor(p, dtype=grid.grid.dtype,
+                                       device=grid.grid.device).reshape(
+                                           -1, 2), mode=self.box_transform)
+                       .reshape(-1).cpu().numpy().astype(p.dtype)
+                       for p in polygons] for polygons in masks.masks]
+            return PolygonMasks(zoomed, h, w)
+        if not isinstance(masks, BitmapMasks):
+            raise TypeError('ZoomDetDataPreprocessor warps BitmapMasks and '
+                            'PolygonMasks, got gt_instances.masks of type '
+                            f'{type(masks).__name__}')
+        bitmaps = torch.from_numpy(np.ascontiguousarray(masks.masks))
+        zoomed = self._nearest_to_canvas(grid, index, bitmaps,
+                                         float(self.mask_pad_value), (h, w))
+        return BitmapMasks(zoomed.cpu().numpy().astype(masks.masks.dtype),
+                           h, w)
+
+    def _zoom_pixel_labels(self, grid: ZoomGrid,
+                           samples: List[DetDataSample]) -> None:
+        """``gt_sem_seg`` (and panoptic ``gt_sem_seg``) -> canvas, nearest,
+        ``seg_pad_value`` outside the image; padded to the batch canvas
+        when ``pad_seg``."""
+        for i, s in enumerate(samples):
+            if 'gt_sem_seg' not in s:
+                continue
+            seg = s.gt_sem_seg.sem_seg
+            extent = self._canvas_extent(grid, i, self.pad_seg)
+            zoomed = self._nearest_to_canvas(grid, i, seg,
+                                             float(self.seg_pad_value),
+                                             extent)
+            s.gt_sem_seg.sem_seg = zoomed.to(seg.dtype)
+
+    @staticmethod
+    def _nearest_to_canvas(grid: ZoomGrid, index: int, maps: Tensor,
+                           fill: float, extent: Shape) -> Tensor:
+        """``(N, H, W)`` label maps on image ``index``'s (padded) source ->
+        ``(N, *extent)`` on its canvas, ``fill`` outside the valid canvas."""
+        h, w = grid.out_shapes[index]
+        out = maps.new_full((maps.shape[0], ) + tuple(extent), fill,
+                            dtype=torch.float32, device=grid.grid.device)
+        if maps.shape[0]:
+            out[:, :h, :w] = grid[index].warp(
+                maps[None].to(device=grid.grid.device, dtype=torch.float32),
+                padding_value=fill, mode='nearest')[0]
+        return out
 
     # ------------------------------------------------------------------
     # called by the BoxWarpHook on the detector's outputs
     # ------------------------------------------------------------------
     def loss_zoom(self, samples: Sequence[DetDataSample]
                   ) -> Dict[str, Tensor]:
-        """The zoom loss of a training batch, and its mean zoom ratio (a
-        log value, not a loss term: its key has no 'loss')."""
+        """The zoom loss of a training batch, its mean zoom ratio and the
+        number of GT boxes moved to the ignored ones because the canvas
+        does not show them (log values, not loss terms: no 'loss' in their
+        keys)."""
         missing = [i for i, s in enumerate(samples) if 'zoom_ratios' not in s]
         if missing:
             raise RuntimeError(
@@ -371,29 +534,112 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
         out = {'loss_zoom': self.zoom_loss(m)}
         if m.numel():
             out['zoom_ratio'] = m.detach().mean()
+        out['zoom_unseen_boxes'] = m.new_tensor(
+            float(sum(s.metainfo.get('zoom_unseen', 0) for s in samples)))
         return out
 
     @staticmethod
-    def restore_predictions(samples: Sequence[DetDataSample]) -> None:
-        """Map predicted boxes from the canvas to the original image and
+    def restore_predictions(samples: Sequence[DetDataSample],
+                            keep_grid: bool = False) -> None:
+        """Map the predictions from the canvas to the original image and
         give each sample back its source metainfo (in place).
 
         ``pred_instances.bboxes`` (canvas pixels) -> ``ZoomGrid.to_source``
         (the source the pipeline produced) -> divided by the source's
-        ``scale_factor`` (original pixels). ``zoom_grid`` stays with the
-        sample (for zoom-ratio metrics and visualisation).
+        ``scale_factor`` (original pixels). ``pred_instances.masks`` and
+        the ``sem_seg`` of ``pred_sem_seg`` / ``pred_panoptic_seg`` go
+        back by ``ZoomGrid.unwarp`` at the original size. GT boxes present
+        (test pipelines load them) get their zoom ratios,
+        ``zoom_gt_ratios = dict(mask=..., box=...)`` (``magnification`` and
+        ``box_magnification``, CPU), for ``ZoomRatioMetric``.
+
+        Args:
+            samples: the predicted samples.
+            keep_grid: keep each sample's full-resolution ``zoom_grid``
+                (visualisation); by default it is released, so a long
+                evaluation holds a few numbers per image, not a grid.
         """
         for sample in samples:
             if 'zoom_grid' not in sample:
                 raise RuntimeError(
                     'a predicted sample has no zoom_grid: it did not pass '
                     'through ZoomDetDataPreprocessor')
+            grid: ZoomGrid = sample.zoom_grid
             source_meta = sample.zoom_source_meta
+            sx, sy = source_meta['scale_factor']
+            original = tuple(source_meta.get('ori_shape',
+                                             grid.src_shapes[0]))[:2]
             if 'pred_instances' in sample:
                 pred = sample.pred_instances
                 boxes = _box_tensor(pred.bboxes)
-                source = sample.zoom_grid.to_source([boxes])[0]
-                sx, sy = source_meta['scale_factor']
-                original = source / source.new_tensor([sx, sy, sx, sy])
-                pred.bboxes = _like(pred.bboxes, original.to(boxes.dtype))
+                source = grid.to_source([boxes])[0]
+                back = source / source.new_tensor([sx, sy, sx, sy])
+                pred.bboxes = _like(pred.bboxes, back.to(boxes.dtype))
+                if 'masks' in pred:
+                    pred.masks = _masks_to_original(grid, pred.masks,
+                                                    original)
+            for key in ('pred_sem_seg', 'pred_panoptic_seg'):
+                if key in sample:
+                    seg = getattr(sample, key).sem_seg
+                    getattr(sample, key).sem_seg = grid.unwarp(
+                        0, seg[None].float(), mode='nearest',
+                        size=original)[0].to(seg.dtype)
+            if 'gt_instances' in sample:
+                gt = _box_tensor(sample.gt_instances.bboxes).float()
+                source = [gt.to(grid.grid.device)
+                          * gt.new_tensor([sx, sy, sx, sy]).to(
+                              grid.grid.device)]
+                with torch.no_grad():
+                    sample.set_metainfo(dict(zoom_gt_ratios=dict(
+                        mask=grid.magnification(source)[0].cpu(),
+                        box=grid.box_magnification(source)[0].cpu())))
             sample.set_metainfo(source_meta)
+            if not keep_grid:
+                del sample.zoom_grid
+
+
+def _masks_to_original(grid: ZoomGrid, masks: Tensor, original: Shape,
+                       chunk: int = 16) -> Tensor:
+    """``(N, h, w)`` predicted canvas masks -> ``(N, *original)`` (dtype
+    kept; bool and 0/1 masks thresholded at 0.5 after the bilinear
+    resampling), ``chunk`` masks at a time to bound the float copies."""
+    if masks.ndim != 3 or tuple(masks.shape[-2:]) != grid.out_shapes[0]:
+        raise ValueError(
+            f'predicted masks {tuple(masks.shape)} are not on the canvas '
+            f'{grid.out_shapes[0]}: the mask head must paste them at the '
+            "sample's ori_shape, which ZoomDetDataPreprocessor sets to the "
+            'canvas')
+    binary = masks.dtype == torch.bool or not masks.is_floating_point()
+    out = masks.new_zeros((masks.shape[0], ) + tuple(original))
+    for start in range(0, masks.shape[0], chunk):
+        part = grid.unwarp(0, masks[start:start + chunk, None].float(),
+                           size=original)[:, 0]
+        out[start:start + chunk] = (part >= 0.5 if binary else part).to(
+            out.device, out.dtype)
+    return out
+
+
+def _move_to_ignored(sample: DetDataSample, unseen: Tensor) -> None:
+    """Move the GT instances flagged by ``unseen`` (``(N,)`` bool) to
+    ``ignored_instances`` (their boxes and labels)."""
+    gt = sample.gt_instances
+    moved = gt[unseen]
+    sample.gt_instances = gt[~unseen]
+    new = InstanceData(bboxes=moved.bboxes, labels=moved.labels)
+    if 'ignored_instances' in sample and len(sample.ignored_instances):
+        old = sample.ignored_instances
+        extra = set(old.keys()) - {'bboxes', 'labels'}
+        if extra:
+            raise ValueError(
+                f'ignored_instances carry {sorted(extra)}: cannot add the '
+                'GT boxes the zoomed canvas does not show to them')
+        new = InstanceData(
+            bboxes=_cat_boxes(old.bboxes, moved.bboxes),
+            labels=torch.cat([old.labels, moved.labels.to(old.labels)]))
+    sample.ignored_instances = new
+
+
+def _cat_boxes(a, b):
+    if isinstance(a, BaseBoxes):
+        return type(a).cat([a, type(a)(_box_tensor(b))])
+    return torch.cat([a, _box_tensor(b).to(a)])
