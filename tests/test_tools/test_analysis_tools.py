@@ -233,3 +233,23 @@ def test_zoom_cost_side_by_side(zoomdet_files, tmp_path):
 def build_detector_from(config: str):
     from mmengine.config import Config
     return build_detector(Config.fromfile(config))
+
+
+def test_eval_memory_holds_no_grid_per_image_by_default(tiny_coco, tmp_path):
+    """The per-image memory an evaluation keeps: with the grid released it
+    is the predictions (and GT ratios), far below one grid per image."""
+    spec = importlib.util.spec_from_file_location(
+        'eval_memory', osp.join(TOOLS, 'eval_memory.py'))
+    tool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+    cfg = zoomdet_cfg('retinanet', tiny_coco, str(tmp_path))
+    shape = (48, 64)
+    grid_bytes = shape[0] * shape[1] * 2 * 4
+    rows = {keep: tool.run(cfg, images=4, every=2, keep_grid=keep,
+                           shape=shape, batch_size=2, boxes=5)
+            for keep in (False, True)}
+    released, kept = rows[False][-1], rows[True][-1]
+    assert released['images'] == kept['images'] == 4
+    assert kept['held_mb'] * tool.MB >= released['held_mb'] * tool.MB \
+        + 4 * grid_bytes
+    assert released['held_mb'] * tool.MB < grid_bytes
