@@ -9,5 +9,6 @@ model = dict(data_preprocessor=dict(
     offset_net=dict(_delete_=True, type='RandomOffsets', std=0.015,
                     cells=(3, 4)),
     field='offsets',  # RandomOffsets gives offsets, not densities
-    # nothing to learn: the zoom ratios are still logged, but no loss term
+    # nothing to learn: the zoom ratios are still logged (the ZoomDet
+    # config's custom zoom loss, on small boxes), but no loss term
     zoom_loss=dict(loss_weight=0.0)))

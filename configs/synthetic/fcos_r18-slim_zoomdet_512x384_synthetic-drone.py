@@ -22,12 +22,19 @@
 #   random init like the detector, on the canvas downsampled 2x.
 # - box_transform='exact': 'nearest' snaps GT corners to canvas pixel
 #   corners, a large error on boxes of 1-6 canvas pixels.
-# - the zoom loss on small boxes only (size_range, as the authors' code).
+# - the zoom loss: custom values, neither preset: the paper's alpha = 2,
+#   beta = 2, eps = 0.01, weight 1, but the mean over boxes (the 'paper'
+#   preset's sum grows with the ~23 boxes per frame) and on small boxes
+#   only (size_range, as the authors' code, whose alpha = 8 / beta = 3 /
+#   weight 0.1, the 'authors' preset, was not tried here). Written out in
+#   full: ZoomLoss()'s defaults are not a preset and may not stay these.
+# - OffsetNet starts from random weights: the benchmark runs offline.
 _base_ = './fcos_r18-slim_uniform_512x384_synthetic-drone.py'
 model = dict(data_preprocessor=dict(
     type='ZoomDetDataPreprocessor',
     offset_net=dict(type='OffsetNet', base_channels=16),
-    zoom_loss=dict(type='ZoomLoss', size_range=(0, 32)),
+    zoom_loss=dict(type='ZoomLoss', alpha=2.0, beta=2.0, eps=1e-2,
+                   loss_weight=1.0, reduction='mean', size_range=(0, 32)),
     field='separable',
     detection_grad=False,
     box_transform='exact',

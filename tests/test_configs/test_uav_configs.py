@@ -33,7 +33,7 @@ UAV_DATASETS = ('visdrone', 'uavdt', 'seadronessee')
 DETECTORS = ('faster-rcnn_r50_fpn', 'retinanet_r50_fpn')
 VARIANTS = ('uniform', 'zoomdet', 'zoomdet-hires')
 UAV_CONFIGS = [
-    f'configs/uav/{dataset}/{detector}_{variant}_4xb4-24e_{dataset}.py'
+    f'configs/uav/{dataset}/{detector}_{variant}_4xb2-24e_{dataset}.py'
     for dataset in UAV_DATASETS for detector in DETECTORS
     for variant in VARIANTS
 ]
@@ -111,9 +111,10 @@ def test_uav_config_follows_the_paper_setup(path):
     steps = [s for s in cfg.param_scheduler if s.type == 'MultiStepLR']
     assert [(s.milestones, s.gamma, s.by_epoch) for s in steps] == [
         ([16, 22], 0.1, True)]
-    # 4 GPUs x 4 images: the batch lr 0.01 is for
-    assert cfg.train_dataloader.batch_size * 4 == 16
-    assert cfg.auto_scale_lr == dict(enable=False, base_batch_size=16)
+    # 4 GPUs x 2 images: the batch lr 0.01 is for (mmdet's linear rule,
+    # the authors' configs), and what the 4xb2 in the name says
+    assert cfg.train_dataloader.batch_size == 2 and '_4xb2-' in path
+    assert cfg.auto_scale_lr == dict(enable=False, base_batch_size=8)
 
     hires = 'zoomdet-hires' in path
     for split in ('train', 'val', 'test'):
@@ -161,7 +162,7 @@ def test_data_root_moves_with_the_documented_overrides(monkeypatch):
     nothing (mmengine evaluates the config when it parses it); the
     documented keys, or the environment variable, move every reader."""
     path = 'configs/uav/visdrone/' \
-        'faster-rcnn_r50_fpn_zoomdet_4xb4-24e_visdrone.py'
+        'faster-rcnn_r50_fpn_zoomdet_4xb2-24e_visdrone.py'
     default = 'data/VisDrone2019-DET/'
     json_file = 'annotations/val.json'
 
@@ -186,3 +187,53 @@ def test_data_root_moves_with_the_documented_overrides(monkeypatch):
     assert data_roots(cfg) == ['/env/visdrone/'] * 3
     assert [e[0].ann_file for e in (cfg.val_evaluator, cfg.test_evaluator)
             ] == [f'/env/visdrone/{json_file}'] * 2
+
+
+ZOOM_CONFIGS = [c for c in CONFIGS if is_zoomdet(c)]
+#: the real-data ZoomDet configs (not the synthetic benchmark's)
+PAPER_ZOOM_CONFIGS = [c for c in ZOOM_CONFIGS
+                      if not c.startswith('configs/synthetic/')]
+
+
+def test_every_real_data_zoomdet_config_is_listed():
+    assert len(PAPER_ZOOM_CONFIGS) == 12 + 3  # UAV 3 x 2 x 2, COCO 3
+
+
+@pytest.mark.parametrize('path', PAPER_ZOOM_CONFIGS)
+def test_zoomdet_config_names_its_zoom_loss_preset_and_trunk_weights(path):
+    pre = load(path).model.data_preprocessor
+    # the released code's loss, stated, not ZoomLoss()'s defaults
+    assert pre.zoom_loss.to_dict() == {'type': 'ZoomLoss',
+                                       'preset': 'authors'}
+    # OffsetNet's trunk from ImageNet, as the detector's backbone
+    assert pre.offset_net.to_dict() == {'type': 'OffsetNet', 'init_cfg': {
+        'type': 'Pretrained', 'checkpoint': 'torchvision://resnet18'}}
+
+
+def test_synthetic_zoom_loss_is_spelled_out():
+    """The benchmark was tuned on these values; they must not follow a
+    change of ZoomLoss()'s defaults."""
+    pre = load('configs/synthetic/'
+               'fcos_r18-slim_zoomdet_512x384_synthetic-drone.py'
+               ).model.data_preprocessor
+    assert pre.zoom_loss.to_dict() == dict(
+        type='ZoomLoss', alpha=2.0, beta=2.0, eps=1e-2, loss_weight=1.0,
+        reduction='mean', size_range=(0, 32))
+    assert 'init_cfg' not in pre.offset_net  # offline: random init
+
+
+def test_zoomdet_preprocessor_builds_offline(monkeypatch):
+    """Building a config that points OffsetNet at torchvision:// reads
+    nothing; the weights arrive with init_weights (not called here)."""
+    from mmengine.runner.checkpoint import CheckpointLoader
+
+    def no_download(*args, **kwargs):
+        raise AssertionError(f'checkpoint read at build: {args}')
+
+    monkeypatch.setattr(CheckpointLoader, 'load_checkpoint', no_download)
+    register_all_modules()
+    pre = load(PAPER_ZOOM_CONFIGS[0]).model.data_preprocessor
+    module = MODELS.build(pre)
+    assert module.offset_net.pretrained == 'torchvision://resnet18'
+    assert (module.zoom_loss.preset, module.zoom_loss.alpha,
+            module.zoom_loss.loss_weight) == ('authors', 8.0, 0.1)

@@ -121,3 +121,113 @@ def test_smoothing_blurs_the_output():
         dim=-1).abs().mean()
     with pytest.raises(ValueError, match='smoothing'):
         build(smoothing=-1.0)
+
+
+# ----------------------------------------------------------------------
+# ImageNet trunk weights from a torchvision-layout ResNet checkpoint
+# ----------------------------------------------------------------------
+def torchvision_resnet18_state(seed: int = 0) -> dict:
+    """A stand-in for torchvision's resnet18 file: its key names and shapes
+    (mmdet's 4-stage ResNet-18 has torchvision's layout, plus the 1000-way
+    ``fc``), no ``num_batches_tracked`` (torchvision's files predate it),
+    every tensor distinct random values."""
+    from mmdet.models.backbones import ResNet
+    gen = torch.Generator().manual_seed(seed)
+    state = {k: torch.randn(v.shape, generator=gen)
+             for k, v in ResNet(depth=18).state_dict().items()
+             if not k.endswith('num_batches_tracked')}
+    state['fc.weight'] = torch.randn(1000, 512, generator=gen)
+    state['fc.bias'] = torch.randn(1000, generator=gen)
+    return state
+
+
+def save(state: dict, tmp_path) -> str:
+    path = str(tmp_path / 'resnet18.pth')
+    torch.save(state, path)
+    return path
+
+
+def assert_trunk_is(net, state: dict) -> None:
+    """Every trunk tensor is the checkpoint's, and every checkpoint tensor
+    of the stem, layer1 and layer2 went into the trunk."""
+    trunk = net.backbone.state_dict()
+    loaded = [k for k in trunk if not k.endswith('num_batches_tracked')]
+    for key in loaded:
+        assert torch.equal(trunk[key], state[key]), key
+    assert sorted(loaded) == sorted(
+        k for k in state if not k.startswith(('layer3.', 'layer4.', 'fc.')))
+    assert len(loaded) == 50  # 10 convs, 10 BNs x (weight, bias, 2 stats)
+    assert torch.equal(net.offset_conv.weight,
+                       torch.zeros_like(net.offset_conv.weight))
+
+
+@pytest.mark.parametrize('how', ['init_cfg', 'pretrained'])
+def test_trunk_loads_a_torchvision_resnet18(tmp_path, how):
+    state = torchvision_resnet18_state()
+    path = save(state, tmp_path)
+    net = build(init_cfg=dict(type='Pretrained', checkpoint=path)
+                ) if how == 'init_cfg' else build(pretrained=path)
+    assert net.pretrained == path
+    # nothing is read at build
+    assert not torch.equal(net.backbone.conv1.weight, state['conv1.weight'])
+    net.init_weights()
+    assert_trunk_is(net, state)
+
+
+def test_trunk_loads_torchvisions_own_layout(tmp_path):
+    torchvision = pytest.importorskip('torchvision')
+    state = torchvision.models.resnet18(weights=None).state_dict()
+    state = {k: torch.rand_like(v) if v.is_floating_point() else v
+             for k, v in state.items()}
+    net = build(pretrained=save(state, tmp_path))
+    net.init_weights()
+    trunk = net.backbone.state_dict()
+    for key, value in trunk.items():
+        assert torch.equal(value, state[key]), key
+
+
+def test_torchvision_url_is_only_read_by_init_weights(monkeypatch):
+    """A config pointing at torchvision:// builds offline; init_weights
+    asks mmengine's loader for exactly that name."""
+    from mmengine.runner.checkpoint import CheckpointLoader
+    asked = []
+    state = torchvision_resnet18_state(seed=1)
+
+    def fake_load(filename, map_location=None, logger='current'):
+        asked.append((filename, map_location))
+        return {'state_dict': state}  # the wrapped form loads the same
+
+    monkeypatch.setattr(CheckpointLoader, 'load_checkpoint', fake_load)
+    net = build(init_cfg=dict(type='Pretrained',
+                              checkpoint='torchvision://resnet18'))
+    assert asked == []
+    net.init_weights()
+    assert asked == [('torchvision://resnet18', 'cpu')]
+    assert_trunk_is(net, state)
+
+
+def test_a_checkpoint_that_does_not_fit_names_the_keys(tmp_path):
+    state = torchvision_resnet18_state()
+    lacking = dict(state)
+    del lacking['layer2.1.conv2.weight']
+    net = build(pretrained=save(lacking, tmp_path))
+    with pytest.raises(ValueError, match=r'lacks \(1\): layer2\.1\.conv2'):
+        net.init_weights()
+    extra = dict(state, **{'layer2.0.conv3.weight': torch.zeros(1)})
+    net = build(pretrained=save(extra, tmp_path))
+    with pytest.raises(ValueError,
+                       match=r'no place in the trunk \(1\): layer2\.0\.conv3'):
+        net.init_weights()
+    narrow = build(base_channels=16, pretrained=save(state, tmp_path))
+    with pytest.raises(ValueError, match=r'conv1\.weight: checkpoint '
+                       r'\(64, 3, 7, 7\), trunk \(16, 3, 7, 7\)'):
+        narrow.init_weights()
+
+
+def test_pretrained_given_twice_is_an_error(tmp_path):
+    with pytest.raises(ValueError, match='not both'):
+        build(pretrained='a.pth',
+              init_cfg=dict(type='Pretrained', checkpoint='b.pth'))
+    with pytest.raises(ValueError, match='checkpoint'):
+        build(init_cfg=dict(type='Pretrained', checkpoint='a.pth',
+                            prefix='backbone.'))

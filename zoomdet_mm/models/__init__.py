@@ -1,7 +1,7 @@
 from .data_preprocessor import ZoomDetDataPreprocessor
 from .offset_net import OffsetNet
 from .random_offsets import RandomOffsets
-from .zoom_loss import ZoomLoss
+from .zoom_loss import ZOOM_LOSS_PRESETS, ZoomLoss
 
-__all__ = ['OffsetNet', 'RandomOffsets', 'ZoomLoss',
+__all__ = ['OffsetNet', 'RandomOffsets', 'ZoomLoss', 'ZOOM_LOSS_PRESETS',
            'ZoomDetDataPreprocessor']

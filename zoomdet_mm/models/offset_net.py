@@ -1,6 +1,6 @@
 """OffsetNet: predicts where to magnify (paper sec. 3.2, 4.1)."""
 import math
-from typing import List, Optional
+from typing import Dict, List, Optional, Sequence
 
 import torch
 import torch.nn as nn
@@ -8,8 +8,14 @@ import torch.nn.functional as F
 from mmcv.cnn import ConvModule
 from mmdet.models.backbones import ResNet
 from mmdet.registry import MODELS
+from mmengine.logging import print_log
 from mmengine.model import BaseModule
+from mmengine.runner.checkpoint import CheckpointLoader
 from torch import Tensor
+
+#: Keys of a torchvision ResNet checkpoint that the truncated trunk has no
+#: counterpart for (its last two stages and the classifier): dropped.
+TORCHVISION_UNUSED = ('layer3.', 'layer4.', 'fc.')
 
 
 @MODELS.register_module()
@@ -46,9 +52,15 @@ class OffsetNet(BaseModule):
             independently of how fine the input is: a field that varies
             within an object's extent shears it, and no axis-aligned box
             then fits it.
-        pretrained: a local checkpoint of the ResNet (e.g. torchvision's
-            ImageNet weights), loaded by ``init_weights``, never at build.
+        pretrained: a torchvision-layout ResNet checkpoint for the trunk:
+            ``'torchvision://resnet18'`` (ImageNet weights, as the authors'
+            code), a local file or a URL, read by ``init_weights`` (through
+            mmengine's ``CheckpointLoader``), never at build. Its keys are
+            mapped onto the trunk by ``trunk_key_map``; a missing trunk key,
+            an unknown checkpoint key or a shape mismatch is an error.
         init_cfg: mmengine initialisation config of the whole module.
+            ``dict(type='Pretrained', checkpoint=...)``, as mmdet backbones
+            take it, means ``pretrained=checkpoint``.
     """
 
     def __init__(self,
@@ -61,6 +73,20 @@ class OffsetNet(BaseModule):
                  smoothing: float = 0.0,
                  pretrained: Optional[str] = None,
                  init_cfg: Optional[dict] = None) -> None:
+        # mmengine's own Pretrained init would load a torchvision file into
+        # this module unmapped and non-strict: nothing would match the
+        # 'backbone.' keys, and it would only log that. Route it here.
+        if isinstance(init_cfg, dict) and init_cfg.get('type') == \
+                'Pretrained':
+            if pretrained is not None:
+                raise ValueError('OffsetNet takes pretrained= or init_cfg='
+                                 "dict(type='Pretrained'), not both")
+            extra = set(init_cfg) - {'type', 'checkpoint'}
+            if extra or 'checkpoint' not in init_cfg:
+                raise ValueError("OffsetNet init_cfg=dict(type='Pretrained')"
+                                 ' takes only checkpoint=..., got '
+                                 f'{dict(init_cfg)}')
+            pretrained, init_cfg = init_cfg['checkpoint'], None
         super().__init__(init_cfg=init_cfg)
         if depth not in ResNet.arch_settings:
             raise ValueError(f'OffsetNet depth must be one of '
@@ -87,9 +113,8 @@ class OffsetNet(BaseModule):
             frozen_stages=-1,
             norm_cfg=norm_cfg,
             norm_eval=False,
-            style='pytorch',
-            init_cfg=None if pretrained is None else dict(
-                type='Pretrained', checkpoint=pretrained))
+            style='pytorch')
+        self.pretrained = pretrained
         block = ResNet.arch_settings[depth][0]  # Basic- or Bottleneck
         c4 = base_channels * block.expansion
         c8 = 2 * c4
@@ -110,9 +135,65 @@ class OffsetNet(BaseModule):
         nn.init.zeros_(self.offset_conv.bias)
 
     def init_weights(self) -> None:
+        """mmdet's ResNet init, then the ``pretrained`` trunk weights, then
+        the zero offset convolution (training starts uniform)."""
         super().init_weights()
+        if self.pretrained is not None:
+            self.load_trunk(self.pretrained)
         nn.init.zeros_(self.offset_conv.weight)
         nn.init.zeros_(self.offset_conv.bias)
+
+    def trunk_key_map(self) -> Dict[str, str]:
+        """Each key of the trunk's (``self.backbone``'s) state dict -> its
+        key in a torchvision ResNet checkpoint.
+
+        mmdet's ResNet (``style='pytorch'``, no deep stem) names the stem,
+        the blocks, their norms and downsample branches as torchvision does
+        (``conv1``, ``bn1``, ``layer1.0.conv1``, ``layer2.0.downsample.0``),
+        so the map is the identity; spelled out, so a change of the trunk
+        fails loudly in ``load_trunk`` instead of loading nothing.
+        """
+        return {key: key for key in self.backbone.state_dict()}
+
+    def load_trunk(self, checkpoint: str) -> None:
+        """Load a torchvision-layout ResNet checkpoint into the trunk.
+
+        Raises:
+            ValueError: a trunk key the checkpoint lacks (BN
+                ``num_batches_tracked`` may be absent: torchvision's files
+                predate it), a checkpoint key that is neither used nor in
+                ``TORCHVISION_UNUSED``, or a tensor of another shape (e.g.
+                a narrower ``base_channels``, or another depth).
+        """
+        state = CheckpointLoader.load_checkpoint(checkpoint,
+                                                 map_location='cpu')
+        if isinstance(state, dict) and isinstance(state.get('state_dict'),
+                                                  dict):
+            state = state['state_dict']
+        key_map = self.trunk_key_map()
+        trunk = self.backbone.state_dict()
+        missing = [k for k, src in key_map.items() if src not in state
+                   and not k.endswith('num_batches_tracked')]
+        used = set(key_map.values())
+        unexpected = [k for k in state if k not in used
+                      and not k.startswith(TORCHVISION_UNUSED)]
+        if missing or unexpected:
+            raise ValueError(
+                f'OffsetNet: {checkpoint} does not fit the trunk (ResNet '
+                f'stem + 2 stages). Trunk keys it lacks ({len(missing)}): '
+                f'{_head(missing)}; checkpoint keys with no place in the '
+                f'trunk ({len(unexpected)}): {_head(unexpected)}')
+        wrong = [f'{k}: checkpoint {tuple(state[src].shape)}, trunk '
+                 f'{tuple(trunk[k].shape)}' for k, src in key_map.items()
+                 if src in state and state[src].shape != trunk[k].shape]
+        if wrong:
+            raise ValueError(f'OffsetNet: {checkpoint} has other shapes '
+                             f'than the trunk ({len(wrong)}): '
+                             f'{_head(wrong)}')
+        loaded = {k: state[src] for k, src in key_map.items() if src in state}
+        self.backbone.load_state_dict(loaded, strict=False)
+        print_log(f'OffsetNet: loaded {len(loaded)} trunk tensors from '
+                  f'{checkpoint}', logger='current')
 
     def forward(self, images: Tensor) -> Tensor:
         """``(B, C, H, W)`` -> ``(B, 2, ceil(H / s), ceil(W / s))`` offsets,
@@ -131,6 +212,12 @@ class OffsetNet(BaseModule):
         if self.smoothing > 0:
             offsets = gaussian_blur(offsets, self.smoothing)
         return offsets
+
+
+def _head(items: Sequence[str], n: int = 8) -> str:
+    """The first ``n`` items, and how many more."""
+    more = f', ... (+{len(items) - n})' if len(items) > n else ''
+    return ', '.join(items[:n]) + more if items else 'none'
 
 
 def gaussian_blur(field: Tensor, sigma: float) -> Tensor:

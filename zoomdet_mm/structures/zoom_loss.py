@@ -11,8 +11,10 @@ def zoom_loss(magnification: Tensor, alpha: float = 2.0, beta: float = 2.0,
 
     Zero once a box is magnified ``alpha`` times (``m >= alpha``, relative to
     the uniform resize), growing as ``m`` falls. The paper's best values
-    (Fig. 7) are ``alpha = 2, beta = 2``. The authors' released code uses
-    ``log(10 / (m + 2)) ** 3``: ``alpha=8, eps=2, beta=3``.
+    (Fig. 7) are ``alpha = 2, beta = 2``, summed over boxes (eq. 10). The
+    authors' released code uses ``log(10 / (m + 2)) ** 3``: ``alpha=8,
+    eps=2, beta=3``, averaged over boxes. ``ZoomLoss``'s presets
+    (``ZOOM_LOSS_PRESETS`` in ``zoomdet_mm.models``) name both.
 
     Args:
         magnification: ``(N,)`` zoom ratios ``m >= 0``.
@@ -22,8 +24,8 @@ def zoom_loss(magnification: Tensor, alpha: float = 2.0, beta: float = 2.0,
             ``log((alpha + eps) / eps) ** beta``, 28.2 at the defaults) and
             bounds the gradient, ``beta * log(.)**(beta-1) / (m + eps)``.
         reduction: ``'mean'`` over boxes (default, so the loss scale does
-            not grow with the number of objects; 0 for no boxes), ``'sum'``
-            (the paper's eq. 10) or ``'none'``.
+            not grow with the number of objects; 0 for no boxes; the
+            authors' code), ``'sum'`` (the paper's eq. 10) or ``'none'``.
 
     Returns:
         a scalar, or ``(N,)`` for ``reduction='none'``.

@@ -2,8 +2,8 @@
 # canvas, the pipelines and the dataloaders; each dataset file adds its type,
 # root, annotation files and evaluator.
 #
-# Batch: 4 images per GPU; the paper trains on 4 GPUs, so 4 x 4 = 16 images,
-# the base_batch_size of auto_scale_lr (schedule_24e.py).
+# Batch: 2 images per GPU; the paper trains on 4 GPUs, so 4 x 2 = 8 images,
+# the base_batch_size of auto_scale_lr (why 2: schedule_24e.py).
 custom_imports = dict(imports=['zoomdet_mm'], allow_failed_imports=False)
 backend_args = None
 canvas_scale = (1333, 800)  # (w, h) of mmdet's Resize: the detector input
@@ -49,7 +49,7 @@ hires_test_pipeline = [
 ]
 
 train_dataloader = dict(
-    batch_size=4,
+    batch_size=2,
     num_workers=4,
     persistent_workers=True,
     sampler=dict(type='DefaultSampler', shuffle=True),
