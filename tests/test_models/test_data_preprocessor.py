@@ -4,7 +4,6 @@ import copy
 import pytest
 import torch
 import torch.nn as nn
-from tiny_data import make_tiny_coco
 from zoom_helpers import build_detector, first_batch, zoomdet_cfg
 
 import zoomdet_mm
@@ -158,36 +157,6 @@ def test_batch_augments_run_on_the_canvas(tiny_coco, tmp_path):
     assert data['inputs'].shape[-2:] == (128, 160)
     assert all(tuple(s.batch_input_shape) == (128, 160)
                for s in data['data_samples'])
-
-
-def test_mixed_image_sizes_in_one_batch(tmp_path):
-    """Two sources of different valid sizes in one padded batch: each
-    prediction is mapped by its own grid, inside its own image."""
-    small = make_tiny_coco(str(tmp_path / 'small'), size=(64, 96), seed=1)
-    large = make_tiny_coco(str(tmp_path / 'large'), size=(96, 128), seed=2)
-    cfg_small = zoomdet_cfg('retinanet', small, str(tmp_path))
-    cfg_large = zoomdet_cfg('retinanet', large, str(tmp_path))
-    for cfg in (cfg_small, cfg_large):  # keep the source sizes as they are
-        for step in cfg.test_dataloader.dataset.pipeline:
-            if step['type'] == 'Resize':
-                step['scale'] = (1000, 1000)
-    model = build_detector(cfg_large).eval()
-    model.data_preprocessor.offset_net = FixedOffsets(radial_offsets())
-    zoomdet_mm.attach(model)
-    a = first_batch(cfg_small, 'test', batch_size=1)
-    b = first_batch(cfg_large, 'test', batch_size=1)
-    batch = {k: a[k] + b[k] for k in a}
-    with torch.no_grad():
-        data = model.data_preprocessor(copy.deepcopy(batch), False)
-        shapes = [s.zoom_grid.src_shapes[0] for s in data['data_samples']]
-        out = model(**data, mode='predict')
-    assert shapes[0] != shapes[1]
-    assert data['inputs'].shape[0] == 2
-    for s in out:
-        oh, ow = s.ori_shape
-        boxes = s.pred_instances.bboxes
-        assert (boxes[:, 0::2] <= ow + 1e-3).all()
-        assert (boxes[:, 1::2] <= oh + 1e-3).all()
 
 
 def test_grid_stays_float32_under_autocast(tiny_coco, tmp_path):

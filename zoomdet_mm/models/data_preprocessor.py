@@ -336,6 +336,12 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
         d = self.pad_size_divisor
         return tuple(int(math.ceil(s / d)) * d for s in shape)
 
+    def _small_shapes(self, canvas_shapes: Sequence[Shape]) -> List[Shape]:
+        """The valid extent of each image in the offset network's input."""
+        d = self.downsample
+        return [(max(2, math.ceil(h / d)), max(2, math.ceil(w / d)))
+                for h, w in canvas_shapes]
+
     def offset_input(self, inputs: Tensor, src_shapes: Sequence[Shape],
                      canvas_shapes: Sequence[Shape],
                      canvas_pad: Shape) -> Tensor:
@@ -343,8 +349,7 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
         what the offset network sees; its padded extent matches the padded
         canvas (``inputs``: the raw source batch)."""
         d = self.downsample
-        small = [(max(2, math.ceil(h / d)), max(2, math.ceil(w / d)))
-                 for h, w in canvas_shapes]
+        small = self._small_shapes(canvas_shapes)
         small_pad = (max(2, math.ceil(canvas_pad[0] / d)),
                      max(2, math.ceil(canvas_pad[1] / d)))
         if self.offset_input_mode == 'point':
@@ -359,23 +364,92 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
                 inputs[i:i + 1, :, :hs, :ws], (h, w))[0]
         return self.normalize(out, small)
 
-    def make_grid(self, output: Tensor, small: Tensor,
+    def offset_cells(self, small: Tensor, small_shapes: Sequence[Shape],
+                     training: bool) -> List[Tensor]:
+        """Each image's ``(2, n_i, m_i)`` offset network output over its own
+        cells (``offset_jitter`` added in training).
+
+        An image's field must not depend on what it is batched with. In
+        eval mode each group of same-sized images runs on its own unpadded
+        small input; in train mode the batch runs at once (batch norm needs
+        its statistics) and each image keeps the cells over its own extent.
+        A network without an ``out_stride`` attribute (e.g. a stand-in that
+        returns a fixed field) runs on the batch, its output spanning the
+        padded canvas: then every image keeps all cells.
+        """
+        stride = getattr(self.offset_net, 'out_stride', None)
+
+        def run(x: Tensor) -> Tensor:
+            out = self.offset_net(x)
+            if training and self.offset_jitter is not None:
+                out = out + F.interpolate(
+                    self.offset_jitter(x), size=out.shape[-2:],
+                    mode='bilinear', align_corners=False)
+            return out
+
+        if stride is None:
+            return list(run(small))
+        own = [(math.ceil(h / stride), math.ceil(w / stride))
+               for h, w in small_shapes]
+        if self.offset_net.training:
+            out = run(small)
+            return [out[i, :, :n, :m] for i, (n, m) in enumerate(own)]
+        cells: List[Optional[Tensor]] = [None] * len(small_shapes)
+        for shape in dict.fromkeys(small_shapes):
+            index = [i for i, s in enumerate(small_shapes) if s == shape]
+            out = run(small[index, :, :shape[0], :shape[1]])
+            for k, i in enumerate(index):
+                cells[i] = out[k]
+        return cells
+
+    def make_grid(self, cells: Sequence[Tensor],
                   src_shapes: Sequence[Shape], canvas_shapes: Sequence[Shape],
-                  canvas_pad: Shape, training: bool) -> ZoomGrid:
-        """The batch's grid from the offset network's ``(B, 2, h, w)``
-        output, read as ``field`` says."""
+                  canvas_pad: Shape) -> ZoomGrid:
+        """The batch's grid from each image's cells (``offset_cells``), read
+        as ``field`` says. A cell spans ``downsample x out_stride`` canvas
+        pixels from the image's top-left corner, whatever the batch's
+        padding; beyond its valid canvas the field is held constant."""
+        stride = getattr(self.offset_net, 'out_stride', None)
+        pad_h, pad_w = canvas_pad
+        if stride is None:  # cells span the padded canvas (offset_cells)
+            out_h, out_w = cells[0].shape[-2:]
+            scale = (pad_h / out_h, pad_w / out_w)
+        else:
+            scale = (self.downsample * stride, ) * 2
+
+        def to_pixels(values: Tensor, size: Tuple[int, ...],
+                      pad: Tuple[int, ...]) -> Tensor:
+            """``(C, *cells)`` -> ``(C, *pad)``: bilinear over the cells,
+            cropped to the valid ``size``, edge values beyond it."""
+            mode = 'linear' if values.ndim == 2 else 'bilinear'
+            dense = F.interpolate(values[None], scale_factor=scale[-len(
+                size):], mode=mode, align_corners=False,
+                recompute_scale_factor=False)[0]
+            dense = dense[(slice(None), ) + tuple(slice(0, n) for n in size)]
+            gap = [p - n for p, n in zip(pad, dense.shape[1:])]
+            if not any(gap):
+                return dense
+            widths = [w for g in reversed(gap) for w in (0, g)]
+            return F.pad(dense[None], widths, mode='replicate')[0]
+
         if self.field == 'separable':
             bound = math.log(self.max_axis_zoom)
-            log_x = bound * torch.tanh(output[:, 0].mean(dim=1))
-            log_y = bound * torch.tanh(output[:, 1].mean(dim=2))
+            dx, dy = [], []
+            for c, (h, w) in zip(cells, canvas_shapes):
+                log_x = bound * torch.tanh(c[0].mean(dim=0))
+                log_y = bound * torch.tanh(c[1].mean(dim=1))
+                dx.append(to_pixels(log_x.exp()[None], (w, ), (pad_w, ))[0])
+                dy.append(to_pixels(log_y.exp()[None], (h, ), (pad_h, ))[0])
             return ZoomGrid.from_axis_densities(
-                log_x.exp(), log_y.exp(), src_shapes, canvas_shapes,
+                torch.stack(dx), torch.stack(dy), src_shapes, canvas_shapes,
                 out_pad_shape=canvas_pad)
-        if training and self.offset_jitter is not None:
-            output = output + F.interpolate(
-                self.offset_jitter(small), size=output.shape[-2:],
-                mode='bilinear', align_corners=False)
-        return ZoomGrid.from_offsets(output, src_shapes, canvas_shapes,
+        if stride is None:
+            dense = F.interpolate(torch.stack(list(cells)), size=canvas_pad,
+                                  mode='bilinear', align_corners=False)
+        else:
+            dense = torch.stack([to_pixels(c, (h, w), (pad_h, pad_w))
+                                 for c, (h, w) in zip(cells, canvas_shapes)])
+        return ZoomGrid.from_offsets(dense, src_shapes, canvas_shapes,
                                      out_pad_shape=canvas_pad)
 
     def zoom(self, inputs: Tensor, samples: List[DetDataSample],
@@ -399,8 +473,9 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
                                    max(w for _, w in canvas_shapes)))
         small = self.offset_input(inputs, src_shapes, canvas_shapes,
                                   canvas_pad)
-        grid = self.make_grid(self.offset_net(small), small, src_shapes,
-                              canvas_shapes, canvas_pad, training)
+        cells = self.offset_cells(small, self._small_shapes(canvas_shapes),
+                                  training)
+        grid = self.make_grid(cells, src_shapes, canvas_shapes, canvas_pad)
         kept = ZoomGrid(grid.grid.detach(), src_shapes, canvas_shapes)
         canvas = self.normalize((grid if self.detection_grad else kept).warp(
             inputs, padding_value=self.pad_value), canvas_shapes)
