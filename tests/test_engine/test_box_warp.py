@@ -79,15 +79,69 @@ def test_attach_is_idempotent_and_detach_restores_the_check(tiny_coco,
         model.data_preprocessor(first_batch(cfg, 'test'), False)
 
 
-def test_attach_unwraps_a_tta_model(tiny_coco, tmp_path):
+def _tta_cfg(cfg):
+    """mmdet's TTA recipe (its configs' tta_pipeline) on the tiny set: a
+    0.8x resize (so that the canvas, 77 x 102, is not the original image,
+    96 x 128, and the flip back needs the restored ori_shape), then the
+    image flipped horizontally and as it is."""
+    from tiny_configs import TEST_META_KEYS
+    cfg = copy.deepcopy(cfg)
+    cfg.test_dataloader.dataset.pipeline = [
+        dict(type='LoadImageFromFile'),
+        dict(type='TestTimeAug', transforms=[
+            [dict(type='Resize', scale=(102, 77), keep_ratio=True)],
+            [dict(type='RandomFlip', prob=1.0),
+             dict(type='RandomFlip', prob=0.0)],
+            [dict(type='LoadAnnotations', with_bbox=True)],
+            [dict(type='PackDetInputs',
+                  meta_keys=TEST_META_KEYS + ('flip', 'flip_direction'))]])]
+    return cfg
+
+
+def test_flip_tta_at_zero_offsets_is_the_plain_tta(tiny_coco, tmp_path):
+    """mmdet's DetTTAModel with a flip pipeline around the ZoomDet detector
+    (zero offsets: a fresh OffsetNet) gives the plain detector's TTA: each
+    view's boxes come back to the original image through the hook before
+    DetTTAModel flips them back and merges them. A failure means the hook
+    does not run (or restores the wrong metainfo: ori_shape, flip) inside
+    TTA."""
     from mmdet.models.test_time_augs import DetTTAModel
+    from tiny_configs import tiny_detector_cfg
+    from mmengine.config import ConfigDict
+    tta_cfg = ConfigDict(nms=dict(type='nms', iou_threshold=0.5),
+                         max_per_img=100)
+    plain = build_detector(tiny_detector_cfg('retinanet', tiny_coco,
+                                             str(tmp_path))).eval()
     cfg = zoomdet_cfg('retinanet', tiny_coco, str(tmp_path))
-    detector = build_detector(cfg)
-    tta = DetTTAModel(module=detector, tta_cfg=dict(
-        nms=dict(type='nms', iou_threshold=0.5), max_per_img=100))
-    zoomdet_mm.attach(tta)
-    assert unwrap_detector(tta) is detector
+    detector = build_detector(cfg).eval()
+    detector.load_state_dict(plain.state_dict(), strict=False)
+    zoom = DetTTAModel(module=detector, tta_cfg=tta_cfg)
+    zoomdet_mm.attach(zoom)
+    assert unwrap_detector(zoom) is detector
     assert detector.data_preprocessor.hook_attached
+    batch = first_batch(_tta_cfg(cfg), 'test', batch_size=2)
+    # views outermost: view 0 flipped, view 1 as it is, 2 images each
+    assert [[s.flip for s in view] for view in batch['data_samples']] == [
+        [True, True], [False, False]]
+    assert tuple(batch['data_samples'][0][0].img_shape) == (77, 102)
+    with torch.no_grad():
+        want = DetTTAModel(module=plain, tta_cfg=tta_cfg).test_step(
+            copy.deepcopy(batch))
+        got = zoom.test_step(copy.deepcopy(batch))
+        # one view alone: TTA changes the result, so the test sees it
+        unflipped = plain.test_step({k: v[1] for k, v in batch.items()})
+    assert not torch.equal(want[0].pred_instances.scores,
+                           unflipped[0].pred_instances.scores[:100])
+    for w, g in zip(want, got):
+        assert tuple(g.ori_shape) == tuple(w.ori_shape)
+        assert len(w.pred_instances) > 0
+        torch.testing.assert_close(g.pred_instances.bboxes,
+                                   w.pred_instances.bboxes, atol=1e-3,
+                                   rtol=1e-4)
+        torch.testing.assert_close(g.pred_instances.scores,
+                                   w.pred_instances.scores, atol=1e-4,
+                                   rtol=1e-4)
+        assert torch.equal(g.pred_instances.labels, w.pred_instances.labels)
 
 
 # ----------------------------------------------------------------------

@@ -139,7 +139,7 @@ def test_nearest_never_returns_padding_pixels(gen):
 
 
 # --------------------------------------------------------------------------
-# round trip under a strong zoom, and the IoU bound of Sec. 3.5
+# round trip under a strong zoom, and the IoU bounds of Sec. 3.5
 # --------------------------------------------------------------------------
 def strong_zoom_case(gen, n=400):
     src, out = (1024, 1024), (512, 512)
@@ -167,18 +167,148 @@ def test_roundtrip_iou_under_strong_zoom(gen):
     assert results['exact'].mean() >= 0.98
 
 
-def test_iou_lower_bound_of_sec_3_5(gen):
-    """Paper Sec. 3.5: IoU >= (wh - tau sqrt(w^2 + h^2)) / (wh + ...)."""
-    grid, boxes = strong_zoom_case(gen)
+def sec_3_5_bound(boxes: torch.Tensor, tau: torch.Tensor) -> torch.Tensor:
+    """The paper's Sec. 3.5 bound, ``(wh - tau d) / (wh + tau d)``."""
+    w, h = boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1]
+    reach = tau * (w**2 + h**2).sqrt()
+    return (w * h - reach) / (w * h + reach)
+
+
+def corner_bound(boxes: torch.Tensor, tau: torch.Tensor) -> torch.Tensor:
+    """``1 - 2 tau sqrt(1/w^2 + 1/h^2)``: the IoU bound for corners that
+    move *independently*, each by at most ``tau``.
+
+    Proof (box ``w x h``, moved box with sorted corners): per axis the
+    corner moves split into the parts that shrink the box, ``s_x, s_y``,
+    and the parts that grow it, ``g_x, g_y``. Then ``I = (w - s_x)(h -
+    s_y) >= wh - S`` with ``S = h s_x + w s_y``, and ``U = wh + (w - s_x)
+    g_y + (h - s_y) g_x + g_x g_y <= wh + G + G^2 / 4wh`` with ``G = h g_x
+    + w g_y``; Cauchy-Schwarz per corner gives ``S + G <= 2 tau d``. The
+    ratio is smallest at ``S = 2 tau d``: ``IoU >= 1 - 2 tau d / wh``
+    (the other end, ``G = 2 tau d``, gives ``1 / (1 + u)^2 >= 1 - 2u``).
+    It is the paper's own first-order ``IoU_min``, and it is tight to
+    first order: both corners moving inward along ``(h, w) / d``.
+    """
+    w, h = boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1]
+    return 1 - 2 * tau * (1 / w**2 + 1 / h**2).sqrt()
+
+
+def displaced(boxes, d1, d2):
+    return torch.cat([boxes[:, :2] + d1, boxes[:, 2:] + d2], dim=1)
+
+
+def test_sec_3_5_bound_holds_when_both_corners_move_alike(gen):
+    """The paper's worst case, a translation of the whole box by ``tau``
+    in any direction, never goes below its bound. A failure means the
+    IoU or displacement helpers are wrong, not the paper."""
+    n = 4000
+    boxes = random_boxes(n, 500, 500, 2, 80, gen).double()
+    w, h = boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1]
+    tau = torch.rand(n, generator=gen, dtype=torch.float64) * \
+        torch.minimum(w, h) / 2
+    theta = torch.rand(n, generator=gen, dtype=torch.float64) * 2 * torch.pi
+    # half of them along the paper's worst direction, into the box
+    worst = torch.arange(n) % 2 == 0
+    theta[worst] = torch.atan2(w, h)[worst]
+    shift = tau[:, None] * torch.stack([theta.cos(), theta.sin()], dim=1)
+    moved = displaced(boxes, shift, shift)
+    tau_seen = corner_displacement(moved, boxes)
+    torch.testing.assert_close(tau_seen, tau)
+    iou = aligned_iou(moved, boxes)
+    assert (iou >= sec_3_5_bound(boxes, tau) - 1e-12).all()
+
+
+def test_sec_3_5_bound_fails_when_corners_move_apart():
+    """Corners that move independently break the paper's bound: both
+    corners of a 10 x 10 box moving 1 px inward along the diagonal give
+    IoU 0.737 < 0.752. The nearest-corner transform moves each corner on
+    its own, so this happens for real: under a plain 4x reduction the
+    box (2.1, 9.9) snaps to canvas corners (1, 2), i.e. (4, 8) back in
+    the source, IoU 0.263 below the bound 0.345. The corrected bound holds
+    in both cases and is tight to first order."""
+    box = torch.tensor([[0., 0., 10., 10.]], dtype=torch.float64)
+    step = torch.tensor([[1., 1.]], dtype=torch.float64) / 2**0.5
+    inward = displaced(box, step, -step)
+    tau = corner_displacement(inward, box)
+    iou = aligned_iou(inward, box)
+    assert float(iou) == pytest.approx((10 - 2**0.5)**2 / 100)  # 0.7372
+    assert float(sec_3_5_bound(box, tau)) == pytest.approx(0.75221, abs=1e-5)
+    assert iou < sec_3_5_bound(box, tau)
+    # tight: inward along (h, w) / d the IoU is the bound + 4 tau^2 / d^2
+    torch.testing.assert_close(iou, corner_bound(box, tau) + 4 * tau**2 / 200)
+
+    grid = ZoomGrid.uniform((64, 64), (16, 16), batch_size=1)
+    src = torch.tensor([[2.1, 2.1, 9.9, 9.9]])
+    zoomed = grid.to_zoomed([src], mode='nearest')[0]
+    assert torch.equal(zoomed, torch.tensor([[1., 1., 2., 2.]]))
+    back = grid.to_source([zoomed])[0].double()
+    torch.testing.assert_close(back, torch.tensor([[4., 4., 8., 8.]],
+                                                  dtype=torch.float64))
+    src, tau = src.double(), corner_displacement(back, src.double())
+    iou = aligned_iou(back, src)
+    assert float(iou) == pytest.approx(16 / 7.8**2)                 # 0.263
+    assert float(sec_3_5_bound(src, tau)) == pytest.approx(0.3449, abs=1e-4)
+    assert iou < sec_3_5_bound(src, tau)
+    assert iou >= corner_bound(src, tau)
+
+
+def test_corner_bound_holds_for_independent_corner_moves(gen):
+    """The corrected bound against adversarial moves: each corner by up
+    to ``tau`` in any direction, half of them both inward along the
+    worst direction (where the bound is nearly reached)."""
+    n = 4000
+    boxes = random_boxes(n, 500, 500, 2, 80, gen).double()
+    w, h = boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1]
+    tau = torch.rand(n, generator=gen, dtype=torch.float64) * \
+        torch.minimum(w, h) / 2.5
+    moves = []
+    for _ in range(2):
+        r = tau * torch.rand(n, generator=gen, dtype=torch.float64)
+        a = torch.rand(n, generator=gen, dtype=torch.float64) * 2 * torch.pi
+        moves.append(r[:, None] * torch.stack([a.cos(), a.sin()], dim=1))
+    d = (w**2 + h**2).sqrt()
+    worst = (tau / d)[:, None] * torch.stack([h, w], dim=1)
+    inward = torch.arange(n) % 2 == 0
+    moves[0][inward], moves[1][inward] = worst[inward], -worst[inward]
+    moved = displaced(boxes, *moves)
+    tau_seen = corner_displacement(moved, boxes)
+    iou = aligned_iou(moved, boxes)
+    assert (iou >= corner_bound(boxes, tau_seen) - 1e-12).all()
+    # the inward half is within 4 tau^2 / d^2 of it (first-order tight)
+    gap = (iou - corner_bound(boxes, tau_seen))[inward]
+    torch.testing.assert_close(gap, (4 * tau_seen**2 / d**2)[inward])
+    # and many of them are below the paper's bound
+    assert (iou < sec_3_5_bound(boxes, tau_seen))[inward].float().mean() > 0.9
+
+
+def test_roundtrip_under_reduction_breaks_only_the_paper_bound(gen):
+    """Under a 4x reduction with a smooth random field, corners snap up to
+    two source pixels each on their own: some small boxes fall below the
+    paper's bound (what tools/analysis/box_roundtrip_iou.py counts as
+    'below bound'), none below the corrected one."""
+    offsets = smooth_random_offsets(1, (5, 5), 0.05, gen)
+    grid = ZoomGrid.from_offsets(offsets, (256, 256), (64, 64))
+    boxes = random_boxes(2000, 256, 256, 4, 40, gen)
     back = grid.to_source(grid.to_zoomed([boxes], mode='nearest'))[0]
-    boxes = sort_corners(boxes)
-    iou = aligned_iou(back, boxes).double()
-    tau = corner_displacement(back, boxes).double()
-    w = (boxes[:, 2] - boxes[:, 0]).double()
-    h = (boxes[:, 3] - boxes[:, 1]).double()
-    diag = (w**2 + h**2).sqrt()
-    bound = (w * h - tau * diag) / (w * h + tau * diag)
-    assert (iou >= bound - 1e-6).all()
+    boxes, back = boxes.double(), back.double()
+    tau = corner_displacement(back, boxes)
+    iou = aligned_iou(back, boxes)
+    assert (iou < sec_3_5_bound(boxes, tau) - 1e-6).sum() >= 10  # 22
+    assert (iou >= corner_bound(boxes, tau) - 1e-6).all()
+
+
+@pytest.mark.parametrize('mode', ['nearest', 'exact'])
+def test_roundtrip_under_strong_zoom_respects_the_corner_bound(mode, gen):
+    """Every box of the strong zoom, to the canvas and back, keeps the IoU
+    the corrected bound promises for its own corner displacement."""
+    grid, boxes = strong_zoom_case(gen)
+    back = grid.to_source(grid.to_zoomed([boxes], mode=mode))[0]
+    boxes = sort_corners(boxes).double()
+    back = back.double()
+    tau = corner_displacement(back, boxes)
+    if mode == 'nearest':
+        assert tau.max() > 0.5  # the case moves corners
+    assert (aligned_iou(back, boxes) >= corner_bound(boxes, tau) - 1e-6).all()
 
 
 # --------------------------------------------------------------------------

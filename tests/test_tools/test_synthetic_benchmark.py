@@ -37,7 +37,7 @@ def demo_run(tmp_path_factory):
 @pytest.fixture(scope='module')
 def benchmark_run(tmp_path_factory):
     """Every default row at tiny sizes, 3 iterations, then the same call
-    again (which must reuse every run)."""
+    again (which must reuse every run); and the tool's module."""
     root = tmp_path_factory.mktemp('benchmark')
     argv = ['--data', str(root / 'data'), '--out', str(root / 'out'),
             '--iters', '3', '--seeds', '0', '--timing-steps', '2',
@@ -49,7 +49,7 @@ def benchmark_run(tmp_path_factory):
         stamps = {p: p.stat().st_mtime_ns
                   for p in (root / 'out').glob('*/result.json')}
         second = bench.main(argv)
-    return root / 'out', first, second, stamps
+    return root / 'out', first, second, stamps, bench
 
 
 def test_demo_trains_and_scores_both_rows_on_the_test_split(demo_run):
@@ -97,17 +97,45 @@ def test_demo_writes_results_cost_and_pictures(demo_run):
 
 
 def test_benchmark_rows_compute_matching_and_resuming(benchmark_run):
-    out, first, second, stamps = benchmark_run
+    out, first, second, stamps, bench = benchmark_run
     runs = {r['method']: r for r in first['runs']}
     assert list(runs) == ['uniform', 'uniform-matched', 'zoomdet',
                           'random-warp']
-    ratio = first['settings']['train_step']['ratio']
-    assert ratio > 0
+    timing = first['settings']['train_step']
+    # the ratio is the two measured train steps' (zoomdet / uniform), and
+    # the matched row's iterations are --iters times it
+    assert timing['uniform_s'] > 0 and timing['zoomdet_s'] > 0
+    ratio = timing['ratio']
+    assert ratio == pytest.approx(timing['zoomdet_s'] / timing['uniform_s'])
     assert runs['uniform-matched']['iters'] == max(1, round(3 * ratio))
     assert runs['uniform']['iters'] == runs['zoomdet']['iters'] == 3
-    # the control warps in training only: at test it is the identity
-    assert runs['random-warp']['metrics']['zoom/ZR_s'] == 1.0
-    assert runs['uniform']['metrics']['zoom/ZR_s'] == 1.0
+    assert runs['random-warp']['iters'] == 3
+    # the uniform rows never zoom, and the control warps in training only
+    # (at test it is the identity): exactly 1; the learned zoom has moved
+    # after its 3 steps
+    for method in ('uniform', 'uniform-matched', 'random-warp'):
+        assert runs[method]['metrics']['zoom/ZR_s'] == 1.0, method
+    assert runs['zoomdet']['metrics']['zoom/ZR_s'] != 1.0
+    # the summary is the runs' (one seed: mean = the run, std 0), the
+    # cost of every row is measured, and every goal gets its line
+    summary = first['summary']
+    assert list(summary) == list(runs)
+    for method, run in runs.items():
+        row = summary[method]
+        assert row['seeds'] == [0] and row['iters'] == run['iters']
+        assert row['ZR_s'] == dict(mean=run['metrics']['zoom/ZR_s'], std=0.0,
+                                   min=run['metrics']['zoom/ZR_s'],
+                                   max=run['metrics']['zoom/ZR_s'])
+        ap = run['metrics']['coco/bbox_mAP']
+        assert row['AP']['mean'] == pytest.approx(100 * ap if ap >= 0 else ap)
+        assert row['cost']['flops'] > 0 and row['cost']['ms_per_image'] > 0
+    goals = [g.split(':')[0] for g in first['goals']]
+    assert goals == [text for text, *_ in bench.GOALS] + [
+        'train-step ratio zoomdet / uniform', 'inference ratio zoomdet / '
+        'uniform (end to end)']
+    table = (out / 'results.md').read_text()
+    for method, run in runs.items():
+        assert f"| {method} | {run['iters']} | " in table, method
     # the second call trained nothing and measured nothing again
     assert {p: p.stat().st_mtime_ns for p in stamps} == stamps
     assert len(stamps) == 4
