@@ -120,7 +120,7 @@ COLUMNS: Tuple[Tuple[str, str, float], ...] = (
     ('AP', 'coco/bbox_mAP', 100.0), ('AP50', 'coco/bbox_mAP_50', 100.0),
     ('AP75', 'coco/bbox_mAP_75', 100.0), ('AP_s', 'coco/bbox_mAP_s', 100.0),
     ('AP_m', 'coco/bbox_mAP_m', 100.0), ('ZR_s', 'zoom/ZR_s', 1.0),
-    ('ZR_m', 'zoom/ZR_m', 1.0))
+    ('ZR_m', 'zoom/ZR_m', 1.0), ('ZRbox_s', 'zoom/ZRbox_s', 1.0))
 WARMUP_ITERS = 50
 #: Iterations left out of the seconds-per-iteration median (start-up).
 TIMING_SKIP = 10

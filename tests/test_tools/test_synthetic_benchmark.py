@@ -81,7 +81,7 @@ def test_demo_writes_results_cost_and_pictures(demo_run):
     table = (out / 'results.md').read_text()
     assert 'scored on the test split' in table
     for column in ('AP', 'AP50', 'AP75', 'AP_s', 'AP_m', 'ZR_s', 'ZR_m',
-                   's/iter', 'GFLOPs', 'ms/image'):
+                   'ZRbox_s', 's/iter', 'GFLOPs', 'ms/image'):
         assert f' {column} |' in table
     assert '| zoomdet | 0 |' in table
     cost = {m: s['cost'] for m, s in results['summary'].items()}
