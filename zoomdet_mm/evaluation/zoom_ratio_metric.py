@@ -7,6 +7,8 @@ from mmdet.registry import METRICS
 from mmdet.structures.bbox import BaseBoxes
 from mmengine.evaluator import BaseMetric
 
+from ..structures import original_box_ratios
+
 #: COCO's size edges on box area, in original-image pixels^2.
 SIZE_BUCKETS: Tuple[Tuple[str, float, float], ...] = (
     ('s', 0.0, 32.0**2), ('m', 32.0**2, 96.0**2), ('l', 96.0**2, np.inf))
@@ -60,12 +62,8 @@ class ZoomRatioMetric(BaseMetric):
             ratios = sample.get('zoom_gt_ratios')
             grid = sample.get('zoom_grid')
             if ratios is None and grid is not None:
-                sx, sy = sample.get('scale_factor', (1.0, 1.0))
-                source = [(boxes * boxes.new_tensor([sx, sy, sx, sy])).to(
-                    grid.grid.device)]
-                with torch.no_grad():
-                    ratios = dict(mask=grid.magnification(source)[0],
-                                  box=grid.box_magnification(source)[0])
+                ratios = original_box_ratios(
+                    grid, boxes, sample.get('scale_factor', (1.0, 1.0)))
             if ratios is None:
                 mask = box = torch.ones(len(boxes))
             else:

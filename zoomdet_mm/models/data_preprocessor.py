@@ -19,7 +19,7 @@ from mmengine.model.utils import stack_batch
 from mmengine.structures import InstanceData
 from torch import Tensor
 
-from ..structures import ZoomGrid
+from ..structures import ZoomGrid, original_box_ratios
 
 Shape = Tuple[int, int]
 
@@ -695,14 +695,9 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
                         0, seg[None].float(), mode='nearest',
                         size=original)[0].to(seg.dtype)
             if 'gt_instances' in sample:
-                gt = _box_tensor(sample.gt_instances.bboxes).float()
-                source = [gt.to(grid.grid.device)
-                          * gt.new_tensor([sx, sy, sx, sy]).to(
-                              grid.grid.device)]
-                with torch.no_grad():
-                    sample.set_metainfo(dict(zoom_gt_ratios=dict(
-                        mask=grid.magnification(source)[0].cpu(),
-                        box=grid.box_magnification(source)[0].cpu())))
+                sample.set_metainfo(dict(zoom_gt_ratios=original_box_ratios(
+                    grid, _box_tensor(sample.gt_instances.bboxes),
+                    (sx, sy))))
             sample.set_metainfo(source_meta)
             if not keep_grid:
                 del sample.zoom_grid

@@ -6,11 +6,11 @@ points, boxes, zoom ratios); ``zoom_loss`` is the paper's eq. 10.
 from .boxes import (aligned_iou, box_area, clip_and_hold, corner_displacement,
                     sort_corners)
 from .coords import normalized_to_pixel, pixel_to_normalized
-from .zoom_grid import ZoomGrid
+from .zoom_grid import ZoomGrid, original_box_ratios
 from .zoom_loss import zoom_loss
 
 __all__ = [
-    'ZoomGrid', 'zoom_loss', 'aligned_iou', 'box_area', 'clip_and_hold',
-    'corner_displacement', 'sort_corners', 'normalized_to_pixel',
-    'pixel_to_normalized'
+    'ZoomGrid', 'original_box_ratios', 'zoom_loss', 'aligned_iou',
+    'box_area', 'clip_and_hold', 'corner_displacement', 'sort_corners',
+    'normalized_to_pixel', 'pixel_to_normalized'
 ]

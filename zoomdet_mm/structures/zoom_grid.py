@@ -38,7 +38,7 @@ tensor and the top-left ``out_shapes[i]`` of the canvas; padding is never
 sampled and the canvas padding is left at ``padding_value``.
 """
 import math
-from typing import List, Optional, Sequence, Tuple, Union
+from typing import Dict, List, Optional, Sequence, Tuple, Union
 
 import torch
 import torch.nn.functional as F
@@ -46,10 +46,11 @@ from torch import Tensor
 
 from .boxes import box_area, clip_and_hold
 from .coords import pixel_to_normalized
-from .grid_search import BoundsPyramid, lattice_search
+from .grid_search import BoundsPyramid, SeparableLattice, lattice_search
 
 Shape = Tuple[int, int]
 Shapes = Union[Shape, Sequence[Shape]]
+Search = Union[BoundsPyramid, SeparableLattice]
 
 def _as_shapes(shapes: Shapes, batch_size: Optional[int]) -> List[Shape]:
     if len(shapes) == 2 and all(isinstance(s, (int, float)) or (
@@ -137,8 +138,8 @@ class ZoomGrid:
         # Search structures, built on first use (no grad): over the corner
         # lattice for the nearest-neighbour transform, over the pixel
         # centres for the windows of the magnification.
-        self._corner_pyramids: List[Optional[BoundsPyramid]] = [None] * batch
-        self._centre_pyramids: List[Optional[BoundsPyramid]] = [None] * batch
+        self._corner_pyramids: List[Optional[Search]] = [None] * batch
+        self._centre_pyramids: List[Optional[Search]] = [None] * batch
 
     # ------------------------------------------------------------------
     # construction
@@ -328,13 +329,13 @@ class ZoomGrid:
         out[:, w] = _extend(_lattice_1d(g[:, w - 1]), _lattice_1d(g[:, w - 2]))
         return out
 
-    def corner_pyramid(self, index: int) -> BoundsPyramid:
+    def corner_pyramid(self, index: int) -> Search:
         """Nearest-neighbour search over the corner lattice (cached)."""
         if self._corner_pyramids[index] is None:
             self._corner_pyramids[index] = lattice_search(self.corners(index))
         return self._corner_pyramids[index]
 
-    def centre_pyramid(self, index: int) -> BoundsPyramid:
+    def centre_pyramid(self, index: int) -> Search:
         """Block bounds of the mapped pixel centres (cached)."""
         if self._centre_pyramids[index] is None:
             self._centre_pyramids[index] = lattice_search(self.points(index))
@@ -703,3 +704,19 @@ class ZoomGrid:
         # Each canvas pixel adds the part of its uniform footprint inside
         # the box, so both sums are in source pixels^2 and uniform gives 1.
         return zoomed_area / box_area(boxes)
+
+
+def original_box_ratios(grid: ZoomGrid, boxes: Tensor,
+                        scale_factor: Tuple[float, float]
+                        ) -> Dict[str, Tensor]:
+    """Both zoom ratios of one image's boxes given in original-image pixels
+    (the source is the original resized by ``scale_factor = (sx, sy)``):
+    ``mask`` (``magnification``, eq. 9) and ``box``
+    (``box_magnification``, the paper's ZR), ``(N,)`` each, on the CPU,
+    without gradient."""
+    sx, sy = scale_factor
+    source = boxes.to(grid.grid.device, torch.float32) * torch.tensor(
+        [sx, sy, sx, sy], device=grid.grid.device)
+    with torch.no_grad():
+        return dict(mask=grid.magnification([source])[0].cpu(),
+                    box=grid.box_magnification([source])[0].cpu())
