@@ -14,7 +14,6 @@ from mmdet.registry import MODELS
 from mmdet.structures import DetDataSample
 from mmdet.structures.bbox import BaseBoxes
 from mmdet.structures.mask import BitmapMasks, PolygonMasks
-from mmengine.model.utils import stack_batch
 from mmengine.structures import InstanceData
 from torch import Tensor
 
@@ -280,13 +279,9 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
             raise RuntimeError(_NO_HOOK.format(
                 what='the zoom loss would be dropped' if training else
                 'predictions would stay in the zoomed space'))
-        data, shapes = self._stacked_source(data)
         with self._raw_source():
             data = super().forward(data=data, training=training)
         inputs, samples = data['inputs'], data['data_samples']
-        if shapes is not None:  # each image's own padded shape, as listed
-            for sample, shape in zip(samples, shapes):
-                sample.set_metainfo(dict(pad_shape=self._padded(shape)))
         if training:
             self.check_deterministic(inputs.device)
         inputs = self.zoom(inputs, samples, training)
@@ -296,23 +291,6 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
             for augment in self.batch_augments:
                 inputs, samples = augment(inputs, samples)
         return {'inputs': inputs, 'data_samples': samples}
-
-    def _stacked_source(self, data: dict
-                        ) -> Tuple[dict, Optional[List[Shape]]]:
-        """A list of uint8 images padded and stacked as uint8 (and their
-        shapes), so the parent casts the whole-resolution source to float
-        once, on its device, instead of casting and stacking each image in
-        float (four times the bytes). Anything else is left as it is."""
-        inputs = data['inputs']
-        if not (isinstance(inputs, list) and inputs
-                and all(isinstance(t, Tensor) and t.dtype == torch.uint8
-                        and t.ndim == 3 for t in inputs)
-                and len({t.shape[0] for t in inputs}) == 1):
-            return data, None
-        shapes = [tuple(t.shape[-2:]) for t in inputs]
-        # padding is never sampled (ZoomGrid.warp clamps to each image)
-        stacked = stack_batch(inputs, self.pad_size_divisor, 0)
-        return dict(data, inputs=stacked), shapes
 
     @contextmanager
     def _raw_source(self) -> Iterator[None]:
