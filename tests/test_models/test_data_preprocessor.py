@@ -1,5 +1,7 @@
 """ZoomDetDataPreprocessor with real mmdet detectors (tiny, CPU)."""
 import copy
+import os
+import os.path as osp
 
 import pytest
 import torch
@@ -377,3 +379,40 @@ def test_bad_field_arguments_fail_at_build(kwargs, match):
     import zoomdet_mm  # noqa: F401
     with pytest.raises(ValueError, match=match):
         MODELS.build(dict(type='ZoomDetDataPreprocessor', **kwargs))
+
+
+def test_det_inferencer_without_annotations(tiny_coco, tmp_path):
+    """A test pipeline without LoadAnnotations (an inference-only config)
+    still packs an empty ``gt_instances``: the hook must map the
+    predictions back without GT zoom ratios. At zero offsets mmdet's
+    DetInferencer gives the plain model's result, in image pixels."""
+    from mmdet.apis import DetInferencer
+    plain_cfg = tiny_detector_cfg('retinanet', tiny_coco, str(tmp_path))
+    plain = build_detector(plain_cfg).eval()
+    zoom_cfg = zoomdet_cfg('retinanet', tiny_coco, str(tmp_path))
+    zoom = build_detector(zoom_cfg).eval()
+    zoom.load_state_dict(plain.state_dict(), strict=False)
+    image = osp.join(tiny_coco['data_root'], tiny_coco['img_prefix'],
+                     sorted(os.listdir(osp.join(tiny_coco['data_root'],
+                                                tiny_coco['img_prefix'])))[0])
+    got_want = []
+    for cfg, model in ((plain_cfg, plain), (zoom_cfg, zoom)):
+        pipeline = cfg.test_dataloader.dataset.pipeline
+        cfg.test_dataloader.dataset.pipeline = [
+            t for t in pipeline if t['type'] != 'LoadAnnotations']
+        ckpt = str(tmp_path / f'{id(model)}.pth')
+        torch.save(dict(state_dict=model.state_dict(),
+                        meta=dict(dataset_meta=dict(
+                            classes=tuple(tiny_coco['classes'])))), ckpt)
+        inferencer = DetInferencer(model=cfg, weights=ckpt, device='cpu',
+                                   show_progress=False)
+        if model is zoom:
+            zoomdet_mm.attach(inferencer.model)
+        out = inferencer(image, return_datasamples=True)['predictions'][0]
+        assert 'zoom_grid' not in out
+        got_want.append(out.pred_instances)
+    want, got = got_want
+    assert len(want) > 0
+    torch.testing.assert_close(got.bboxes, want.bboxes, atol=1e-3, rtol=1e-4)
+    torch.testing.assert_close(got.scores, want.scores, atol=1e-4, rtol=1e-4)
+    assert torch.equal(got.labels, want.labels)

@@ -659,7 +659,9 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
                     getattr(sample, key).sem_seg = grid.unwarp(
                         0, seg[None].float(), mode='nearest',
                         size=original)[0].to(seg.dtype)
-            if 'gt_instances' in sample:
+            # a pipeline without LoadAnnotations (DetInferencer drops it)
+            # still packs an empty gt_instances
+            if 'bboxes' in sample.get('gt_instances', {}):
                 sample.set_metainfo(dict(zoom_gt_ratios=original_box_ratios(
                     grid, _box_tensor(sample.gt_instances.bboxes),
                     (sx, sy))))
