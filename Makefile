@@ -12,7 +12,8 @@ STAMP := $(VENV)/.zoomdet_installed
 all: demo
 
 $(STAMP): setup.py requirements/build.txt requirements/mmcv.txt \
-          requirements/runtime.txt requirements/tests.txt tools/install_env.sh
+          requirements/runtime.txt requirements/tests.txt \
+          requirements/sahi.txt tools/install_env.sh
 	bash tools/install_env.sh $(VENV)
 	touch $@
 

@@ -38,6 +38,9 @@ setup(
         'numpy',
         'pycocotools',
     ],
-    extras_require={'tests': ['pytest']},
+    # sahi: sliced inference (zoomdet_mm.apis.sahi); the pin of
+    # requirements/sahi.txt, the newest that leaves numpy 2 / opencv 5 as
+    # they are (0.11.x pins opencv-python<=4.11).
+    extras_require={'tests': ['pytest'], 'sahi': ['sahi==0.12.8']},
     zip_safe=False,
 )

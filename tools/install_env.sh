@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Creates (or completes) the project's virtual environment: torch (CPU wheel
-# pinned), mmcv 2.1.0 compiled with ops, mmengine, mmdet, this plugin, pytest.
+# pinned), mmcv 2.1.0 compiled with ops, mmengine, mmdet, this plugin, pytest,
+# and sahi (the optional sliced-inference extra).
 # Idempotent: each step is skipped when what it installs is already there.
 # Usage: tools/install_env.sh [VENV_DIR]
 set -euo pipefail
@@ -45,5 +46,10 @@ fi
 say "runtime requirements (mmengine, mmdet, pycocotools) and zoomdet_mm (editable)"
 "${PIP[@]}" -q -r requirements/runtime.txt -r requirements/tests.txt
 "${PIP[@]}" -q --no-build-isolation --no-deps -e .
+# A later pip call of its own: the stack resolves as it did without it, and
+# sahi 0.12.8 accepts what it got (numpy 2, opencv-python >= 4.12). Pure
+# Python, seconds; tests/test_apis/test_sahi.py needs it.
+say "sahi (the optional sliced-inference extra; also: pip install -e .[sahi])"
+"${PIP[@]}" -q -r requirements/sahi.txt
 "$PY" -c "import mmcv.ops, mmdet, zoomdet_mm; print('zoomdet_mm', zoomdet_mm.__version__, 'mmdet', mmdet.__version__, 'mmcv', mmcv.__version__)"
 say "done"
