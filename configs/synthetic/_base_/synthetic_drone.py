@@ -81,9 +81,17 @@ test_dataloader = dict(
                  ann_file='annotations/test.json',
                  data_prefix=dict(img='test/'), test_mode=True,
                  pipeline=test_pipeline, backend_args=backend_args))
+# COCO's AP (100 detections, COCO's area ranges), the dense-scene AP of
+# drone papers (500 detections, AI-TOD's very tiny / tiny / small / medium
+# ranges in original-image pixels: most objects here are very tiny or
+# tiny) and the zoom ratios.
 val_evaluator = [dict(type='CocoMetric', metric='bbox',
+                      ann_file=data_root + 'annotations/val.json'),
+                 dict(type='DenseCocoMetric',
                       ann_file=data_root + 'annotations/val.json'),
                  dict(type='ZoomRatioMetric')]
 test_evaluator = [dict(type='CocoMetric', metric='bbox',
+                       ann_file=data_root + 'annotations/test.json'),
+                  dict(type='DenseCocoMetric',
                        ann_file=data_root + 'annotations/test.json'),
                   dict(type='ZoomRatioMetric')]
