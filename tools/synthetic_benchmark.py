@@ -119,7 +119,8 @@ MATCHED_TO = 'zoomdet'
 COLUMNS: Tuple[Tuple[str, str, float], ...] = (
     ('AP', 'coco/bbox_mAP', 100.0), ('AP50', 'coco/bbox_mAP_50', 100.0),
     ('AP75', 'coco/bbox_mAP_75', 100.0), ('AP_s', 'coco/bbox_mAP_s', 100.0),
-    ('AP_m', 'coco/bbox_mAP_m', 100.0), ('ZR_s', 'zoom/ZR_s', 1.0),
+    ('AP_m', 'coco/bbox_mAP_m', 100.0), ('AP_vt', 'dense/AP_vt', 100.0),
+    ('AP_t', 'dense/AP_t', 100.0), ('ZR_s', 'zoom/ZR_s', 1.0),
     ('ZR_m', 'zoom/ZR_m', 1.0), ('ZRbox_s', 'zoom/ZRbox_s', 1.0))
 WARMUP_ITERS = 50
 #: Iterations left out of the seconds-per-iteration median (start-up).
@@ -287,10 +288,11 @@ def _value(row: dict, key: str, scale: float) -> float:
 # ----------------------------------------------------------------------
 # cost: train-step ratio before training, FLOPs and latency after
 # ----------------------------------------------------------------------
-def build_model(cfg: Config, checkpoint: Optional[str] = None):
+def build_model(cfg: Config, checkpoint: Optional[str] = None,
+                keep_grid: bool = True):
     """The config's detector (initialised, or loaded from ``checkpoint``),
     with the box-warp hook attached where it zooms (predictions keep their
-    grid, for the pictures)."""
+    grid for the pictures, unless ``keep_grid=False``)."""
     init_default_scope(cfg.get('default_scope', 'mmdet'))
     model = MODELS.build(cfg.model)
     model.init_weights()
@@ -298,7 +300,7 @@ def build_model(cfg: Config, checkpoint: Optional[str] = None):
         load_checkpoint(model, checkpoint, map_location='cpu',
                         logger='silent')
     if isinstance(model.data_preprocessor, ZoomDetDataPreprocessor):
-        zoomdet_mm.attach(model, keep_grid=True)
+        zoomdet_mm.attach(model, keep_grid=keep_grid)
     return model
 
 
@@ -335,11 +337,20 @@ def measure_cost(cfgs: Dict[str, Config], checkpoints: Dict[str, str],
                  images: int, clock: Clock) -> Dict[str, dict]:
     """Per row: FLOPs and parameters on the first test image, and median
     inference ms per test image end to end (decode, pipeline, model,
-    unwarp), the rows taking turns image by image, alternating order."""
+    unwarp), the rows taking turns image by image, alternating order.
+
+    Timed as a user predicts: the test pipeline without
+    ``LoadAnnotations`` and the zoom grid released, so ZoomDet pays no GT
+    bookkeeping (the zoom ratios of GT boxes that evaluation needs).
+    """
     models, datasets, out = {}, {}, {}
     for name, cfg in cfgs.items():
-        models[name] = build_model(cfg, checkpoints[name]).eval()
-        datasets[name] = DATASETS.build(cfg.test_dataloader.dataset)
+        models[name] = build_model(cfg, checkpoints[name],
+                                   keep_grid=False).eval()
+        dataset = copy.deepcopy(cfg.test_dataloader.dataset)
+        dataset.pipeline = [t for t in dataset.pipeline
+                            if t['type'] != 'LoadAnnotations']
+        datasets[name] = DATASETS.build(dataset)
         with torch.no_grad():
             out[name] = count_flops(models[name],
                                     pseudo_collate([datasets[name][0]]))
@@ -678,7 +689,7 @@ def main(argv: Optional[Sequence[str]] = None,
             osp.join(args.out, 'cost.json'),
             hashlib.sha1(json.dumps([[m, k] for m, (_, _, k) in
                                      final.items()]).encode()).hexdigest()
-            + f'-{args.timing_images}',
+            + f'-{args.timing_images}-no-annotations',
             lambda: measure_cost({m: c for m, (c, _, _) in final.items()},
                                  {m: p for m, (_, p, _) in final.items()},
                                  args.timing_images, clock))
