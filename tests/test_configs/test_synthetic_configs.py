@@ -70,10 +70,12 @@ def test_val_and_test_read_their_own_split():
             assert dataset['ann_file'] == f'annotations/{split}.json', name
             assert dataset['data_prefix'] == {'img': f'{split}/'}, name
             assert dataset['test_mode'] is True
-            coco, zoom = cfg[f'{split}_evaluator']
-            assert coco['type'] == 'CocoMetric'
-            assert coco['ann_file'] == (dataset['data_root']
-                                        + f'annotations/{split}.json')
+            coco, dense, zoom = cfg[f'{split}_evaluator']
+            assert (coco['type'], dense['type']) == ('CocoMetric',
+                                                     'DenseCocoMetric')
+            for metric in (coco, dense):
+                assert metric['ann_file'] == (dataset['data_root']
+                                              + f'annotations/{split}.json')
             assert zoom == {'type': 'ZoomRatioMetric'}
         # otherwise evaluated alike: same pipeline, batch and sampler
         val, test = dict(cfg['val_dataloader']), dict(cfg['test_dataloader'])

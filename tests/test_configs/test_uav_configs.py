@@ -136,13 +136,19 @@ def test_uav_config_follows_the_paper_setup(path):
                  if 'rpn' in train_cfg else [train_cfg.assigner])
     assert [a.ignore_iof_thr for a in assigners] == [0.5] * len(assigners)
 
-    # CocoMetric reads the val dataloader's json; ZoomRatioMetric with zoom
+    # CocoMetric and DenseCocoMetric read the val dataloader's json;
+    # ZoomRatioMetric with zoom; the model may give DenseCocoMetric's 500
     val = cfg.val_dataloader.dataset
     for evaluator in (cfg.val_evaluator, cfg.test_evaluator):
-        assert evaluator[0].type == 'CocoMetric'
-        assert evaluator[0].ann_file == val.data_root + val.ann_file
-        assert [e.type for e in evaluator[1:]] == (
+        assert [e.type for e in evaluator[:2]] == ['CocoMetric',
+                                                   'DenseCocoMetric']
+        assert [e.ann_file for e in evaluator[:2]] == [
+            val.data_root + val.ann_file] * 2
+        assert [e.type for e in evaluator[2:]] == (
             ['ZoomRatioMetric'] if is_zoomdet(path) else [])
+    test_cfg = cfg.model.test_cfg
+    assert (test_cfg.rcnn if 'rcnn' in test_cfg else test_cfg
+            ).max_per_img == 500
 
 
 def cfg_options(*args: str) -> dict:
@@ -176,17 +182,19 @@ def test_data_root_moves_with_the_documented_overrides(monkeypatch):
         'val_dataloader.dataset.data_root=/data/visdrone/',
         'test_dataloader.dataset.data_root=/data/visdrone/',
         f'val_evaluator.0.ann_file=/data/visdrone/{json_file}',
-        f'test_evaluator.0.ann_file=/data/visdrone/{json_file}'))
+        f'val_evaluator.1.ann_file=/data/visdrone/{json_file}',
+        f'test_evaluator.0.ann_file=/data/visdrone/{json_file}',
+        f'test_evaluator.1.ann_file=/data/visdrone/{json_file}'))
     assert data_roots(cfg) == ['/data/visdrone/'] * 3
-    assert [e[0].ann_file for e in (cfg.val_evaluator, cfg.test_evaluator)
-            ] == [f'/data/visdrone/{json_file}'] * 2
-    assert cfg.val_evaluator[1].type == 'ZoomRatioMetric'
+    assert [e[i].ann_file for e in (cfg.val_evaluator, cfg.test_evaluator)
+            for i in (0, 1)] == [f'/data/visdrone/{json_file}'] * 4
+    assert cfg.val_evaluator[2].type == 'ZoomRatioMetric'
 
     monkeypatch.setenv('VISDRONE_ROOT', '/env/visdrone/')
     cfg = Config.fromfile(osp.join(REPO, path))
     assert data_roots(cfg) == ['/env/visdrone/'] * 3
-    assert [e[0].ann_file for e in (cfg.val_evaluator, cfg.test_evaluator)
-            ] == [f'/env/visdrone/{json_file}'] * 2
+    assert [e[i].ann_file for e in (cfg.val_evaluator, cfg.test_evaluator)
+            for i in (0, 1)] == [f'/env/visdrone/{json_file}'] * 4
 
 
 ZOOM_CONFIGS = [c for c in CONFIGS if is_zoomdet(c)]

@@ -10,4 +10,7 @@ _base_ = [
 model = dict(
     train_cfg=dict(
         rpn=dict(assigner=dict(ignore_iof_thr=0.5)),
-        rcnn=dict(assigner=dict(ignore_iof_thr=0.5))))
+        rcnn=dict(assigner=dict(ignore_iof_thr=0.5))),
+    # VisDrone's budget of 500 detections per image (DenseCocoMetric);
+    # COCO's AP at 100 reads the best 100 of them
+    test_cfg=dict(rcnn=dict(max_per_img=500)))

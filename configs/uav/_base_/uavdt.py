@@ -16,6 +16,10 @@ val_dataloader = dict(dataset=dict(
     ann_file='annotations/test.json',
     data_prefix=dict(img='UAV-benchmark-M/')))
 test_dataloader = val_dataloader
+# COCO's AP, then the dense-scene AP of drone papers (500 detections,
+# AR@1/10/100/500, AI-TOD's very tiny / tiny / small / medium ranges)
 val_evaluator = [dict(type='CocoMetric', metric='bbox',
+                      ann_file=data_root + 'annotations/test.json'),
+                 dict(type='DenseCocoMetric',
                       ann_file=data_root + 'annotations/test.json')]
 test_evaluator = val_evaluator

@@ -17,6 +17,10 @@ val_dataloader = dict(dataset=dict(
     ann_file='annotations/val.json',
     data_prefix=dict(img='VisDrone2019-DET-val/images/')))
 test_dataloader = val_dataloader
+# COCO's AP, then the dense-scene AP of drone papers (500 detections,
+# AR@1/10/100/500, AI-TOD's very tiny / tiny / small / medium ranges)
 val_evaluator = [dict(type='CocoMetric', metric='bbox',
+                      ann_file=data_root + 'annotations/val.json'),
+                 dict(type='DenseCocoMetric',
                       ann_file=data_root + 'annotations/val.json')]
 test_evaluator = val_evaluator
