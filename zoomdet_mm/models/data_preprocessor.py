@@ -10,10 +10,12 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 from mmdet.models.data_preprocessors import DetDataPreprocessor
+from mmdet.models.utils.misc import samplelist_boxtype2tensor
 from mmdet.registry import MODELS
 from mmdet.structures import DetDataSample
 from mmdet.structures.bbox import BaseBoxes
 from mmdet.structures.mask import BitmapMasks, PolygonMasks
+from mmengine.model.utils import stack_batch
 from mmengine.structures import InstanceData
 from torch import Tensor
 
@@ -279,8 +281,7 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
             raise RuntimeError(_NO_HOOK.format(
                 what='the zoom loss would be dropped' if training else
                 'predictions would stay in the zoomed space'))
-        with self._raw_source():
-            data = super().forward(data=data, training=training)
+        data = self._source_batch(data, training)
         inputs, samples = data['inputs'], data['data_samples']
         if training:
             self.check_deterministic(inputs.device)
@@ -291,6 +292,40 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
             for augment in self.batch_augments:
                 inputs, samples = augment(inputs, samples)
         return {'inputs': inputs, 'data_samples': samples}
+
+    def _source_batch(self, data: dict, training: bool) -> dict:
+        """The parent's forward without channel conversion, normalisation
+        or batch augments: the padded, stacked source in float, each
+        sample's ``batch_input_shape`` / ``pad_shape``, boxes as tensors,
+        masks and semantic maps padded.
+
+        A list of uint8 images (what mmdet's pipelines pack) is padded and
+        stacked as uint8 and cast to float once, on its device: the parent
+        would cast each full-resolution image, stack the floats and pad the
+        batch again, three passes over four times the bytes. Padding is
+        never sampled (``ZoomGrid.warp`` clamps to each image).
+        """
+        inputs = data['inputs']
+        if not (isinstance(inputs, list) and inputs
+                and all(isinstance(t, Tensor) and t.dtype == torch.uint8
+                        and t.ndim == 3 for t in inputs)
+                and len({t.shape[0] for t in inputs}) == 1):
+            with self._raw_source():
+                return super().forward(data=data, training=training)
+        data = self.cast_data(data)
+        inputs, samples = data['inputs'], data['data_samples']
+        batch = stack_batch(inputs, self.pad_size_divisor, 0).float()
+        for sample, image in zip(samples, inputs):
+            sample.set_metainfo(dict(
+                batch_input_shape=tuple(batch.shape[-2:]),
+                pad_shape=self._padded(tuple(image.shape[-2:]))))
+        if self.boxtype2tensor:
+            samplelist_boxtype2tensor(samples)
+        if self.pad_mask and training:
+            self.pad_gt_masks(samples)
+        if self.pad_seg and training:
+            self.pad_gt_sem_seg(samples)
+        return {'inputs': batch, 'data_samples': samples}
 
     @contextmanager
     def _raw_source(self) -> Iterator[None]:

@@ -194,3 +194,70 @@ class BoundsPyramid:
                 # repeated children would count a point twice: drop them
                 nodes, owner = children[inside], owner[inside]
         return owner, nodes
+
+
+class SeparableLattice:
+    """The searches of ``BoundsPyramid`` over a separable, axis-monotone
+    set of points: point ``(i, j)`` maps to ``(xs[j], ys[i])`` with ``xs``
+    and ``ys`` strictly increasing (e.g. a ``from_axis_densities`` grid, or
+    the uniform one). Each search is then two 1D binary searches, with no
+    structure to build; the answers are the pyramid's (ties to the smallest
+    raster index; the strict inside test of ``covered``).
+
+    Args:
+        xs: ``(w,)`` source ``u`` of the columns.
+        ys: ``(h,)`` source ``v`` of the rows.
+    """
+
+    def __init__(self, xs: Tensor, ys: Tensor) -> None:
+        self.xs = xs.detach().float().contiguous()
+        self.ys = ys.detach().float().contiguous()
+
+    @staticmethod
+    def _nearest_1d(values: Tensor, queries: Tensor) -> Tensor:
+        right = torch.searchsorted(values, queries).clamp(max=len(values) -
+                                                          1)
+        left = (right - 1).clamp(min=0)
+        v, q = values.double(), queries.double()
+        closer_left = (q - v[left]).abs() <= (v[right] - q).abs()
+        return torch.where(closer_left, left, right)
+
+    def nearest(self, queries: Tensor) -> Tensor:
+        """``(Q, 2)`` source points -> ``(Q,)`` raster indices of the
+        nearest points (the distance is separable, so is its argmin)."""
+        q = queries.detach().to(self.xs.dtype)
+        j = self._nearest_1d(self.xs, q[:, 0].contiguous())
+        i = self._nearest_1d(self.ys, q[:, 1].contiguous())
+        return i * len(self.xs) + j
+
+    def covered(self, rects: Tensor) -> Tuple[Tensor, Tensor]:
+        """``(N, 4)`` open source rectangles -> ``(owner, point)``: the
+        rectangle index and raster index of every point strictly inside."""
+        r = rects.detach().to(self.xs.dtype)
+        x0 = torch.searchsorted(self.xs, r[:, 0].contiguous(), right=True)
+        x1 = torch.searchsorted(self.xs, r[:, 2].contiguous())
+        y0 = torch.searchsorted(self.ys, r[:, 1].contiguous(), right=True)
+        y1 = torch.searchsorted(self.ys, r[:, 3].contiguous())
+        cols, rows = (x1 - x0).clamp(min=0), (y1 - y0).clamp(min=0)
+        counts = cols * rows
+        owner = torch.repeat_interleave(
+            torch.arange(len(r), device=r.device), counts)
+        start = torch.cumsum(counts, 0) - counts
+        k = torch.arange(int(counts.sum()), device=r.device) - start[owner]
+        width = cols[owner].clamp(min=1)
+        i, j = y0[owner] + k // width, x0[owner] + k % width
+        return owner, i * len(self.xs) + j
+
+
+def lattice_search(points: Tensor):
+    """The search structure for ``(H, W, 2)`` mapped points: a
+    ``SeparableLattice`` where the points are exactly separable and
+    increasing along both axes, else a ``BoundsPyramid``."""
+    p = points.detach()
+    xs, ys = p[0, :, 0], p[:, 0, 1]
+    if (torch.equal(p[..., 0], xs.expand_as(p[..., 0]))
+            and torch.equal(p[..., 1], ys[:, None].expand_as(p[..., 1]))
+            and bool((xs[1:] > xs[:-1]).all())
+            and bool((ys[1:] > ys[:-1]).all())):
+        return SeparableLattice(xs, ys)
+    return BoundsPyramid(points)

@@ -46,10 +46,11 @@ from torch import Tensor
 
 from .boxes import box_area, clip_and_hold
 from .coords import pixel_to_normalized
-from .grid_search import BoundsPyramid
+from .grid_search import BoundsPyramid, SeparableLattice, lattice_search
 
 Shape = Tuple[int, int]
 Shapes = Union[Shape, Sequence[Shape]]
+Search = Union[BoundsPyramid, SeparableLattice]
 
 def _as_shapes(shapes: Shapes, batch_size: Optional[int]) -> List[Shape]:
     if len(shapes) == 2 and all(isinstance(s, (int, float)) or (
@@ -65,8 +66,9 @@ def _as_shapes(shapes: Shapes, batch_size: Optional[int]) -> List[Shape]:
 
 
 def _extend(edge: Tensor, inner: Tensor) -> Tensor:
-    """Linear extension half a cell beyond ``edge``, away from ``inner``."""
-    return 1.5 * edge - 0.5 * inner
+    """Linear extension half a cell beyond ``edge``, away from ``inner``
+    (written so that ``edge == inner`` gives ``edge`` exactly)."""
+    return edge + 0.5 * (edge - inner)
 
 
 def _lattice_1d(centres: Tensor) -> Tensor:
@@ -136,8 +138,8 @@ class ZoomGrid:
         # Search structures, built on first use (no grad): over the corner
         # lattice for the nearest-neighbour transform, over the pixel
         # centres for the windows of the magnification.
-        self._corner_pyramids: List[Optional[BoundsPyramid]] = [None] * batch
-        self._centre_pyramids: List[Optional[BoundsPyramid]] = [None] * batch
+        self._corner_pyramids: List[Optional[Search]] = [None] * batch
+        self._centre_pyramids: List[Optional[Search]] = [None] * batch
 
     # ------------------------------------------------------------------
     # construction
@@ -315,9 +317,11 @@ class ZoomGrid:
         g = self.points(index).detach()
         h, w = g.shape[:2]
         out = g.new_empty(h + 1, w + 1, 2)
-        # interior corners: the mean of the four centres around them
-        torch.add(g[:-1, :-1], g[1:, :-1], out=out[1:h, 1:w])
-        out[1:h, 1:w].add_(g[:-1, 1:]).add_(g[1:, 1:]).mul_(0.25)
+        # interior corners: the mean of the four centres around them,
+        # summed in diagonal pairs so that a separable grid gives exactly
+        # separable corners (each pair is then a + b of one axis)
+        torch.add(g[:-1, :-1], g[1:, 1:], out=out[1:h, 1:w])
+        out[1:h, 1:w].add_(g[1:, :-1] + g[:-1, 1:]).mul_(0.25)
         # border corners: the linear extension half a cell outward
         out[0] = _extend(_lattice_1d(g[0]), _lattice_1d(g[1]))
         out[h] = _extend(_lattice_1d(g[h - 1]), _lattice_1d(g[h - 2]))
@@ -325,16 +329,16 @@ class ZoomGrid:
         out[:, w] = _extend(_lattice_1d(g[:, w - 1]), _lattice_1d(g[:, w - 2]))
         return out
 
-    def corner_pyramid(self, index: int) -> BoundsPyramid:
+    def corner_pyramid(self, index: int) -> Search:
         """Nearest-neighbour search over the corner lattice (cached)."""
         if self._corner_pyramids[index] is None:
-            self._corner_pyramids[index] = BoundsPyramid(self.corners(index))
+            self._corner_pyramids[index] = lattice_search(self.corners(index))
         return self._corner_pyramids[index]
 
-    def centre_pyramid(self, index: int) -> BoundsPyramid:
+    def centre_pyramid(self, index: int) -> Search:
         """Block bounds of the mapped pixel centres (cached)."""
         if self._centre_pyramids[index] is None:
-            self._centre_pyramids[index] = BoundsPyramid(self.points(index))
+            self._centre_pyramids[index] = lattice_search(self.points(index))
         return self._centre_pyramids[index]
 
     # ------------------------------------------------------------------

@@ -1,0 +1,58 @@
+"""The separable fast path of the grid searches gives the pyramid's answers
+exactly, and is taken exactly where the points are separable."""
+import torch
+
+from zoomdet_mm.structures import ZoomGrid
+from zoomdet_mm.structures.grid_search import (BoundsPyramid,
+                                               SeparableLattice,
+                                               lattice_search)
+
+
+def separable_grid():
+    gen = torch.Generator().manual_seed(0)
+    return ZoomGrid.from_axis_densities(
+        torch.rand(1, 20, generator=gen) + 0.3,
+        torch.rand(1, 15, generator=gen) + 0.3, (300, 400), (96, 128))
+
+
+def test_it_is_chosen_for_separable_grids_only():
+    grid = separable_grid()
+    assert isinstance(grid.corner_pyramid(0), SeparableLattice)
+    assert isinstance(grid.centre_pyramid(0), SeparableLattice)
+    uniform = ZoomGrid.uniform((300, 400), (96, 128), batch_size=1)
+    assert isinstance(uniform.corner_pyramid(0), SeparableLattice)
+    offsets = torch.zeros(1, 2, 12, 16)
+    offsets[0, 0, 5, 7] = 0.1
+    bent = ZoomGrid.from_offsets(offsets, (300, 400), (96, 128))
+    assert isinstance(bent.corner_pyramid(0), BoundsPyramid)
+    folded = uniform.points(0).flip(1)  # decreasing columns
+    assert isinstance(lattice_search(folded), BoundsPyramid)
+
+
+def test_nearest_equals_the_pyramid_ties_included():
+    gen = torch.Generator().manual_seed(1)
+    for corners in (separable_grid().corners(0),
+                    ZoomGrid.uniform((60, 80), (60, 80),
+                                     batch_size=1).corners(0)):
+        queries = torch.rand(4000, 2, generator=gen) * torch.tensor(
+            [420., 320.]) - 10
+        # ties: queries on the lattice and halfway between its points
+        queries = torch.cat([queries, corners.reshape(-1, 2)[::7],
+                             (corners[:-1, :-1] + corners[1:, 1:]).reshape(
+                                 -1, 2)[::5] / 2])
+        fast, slow = lattice_search(corners), BoundsPyramid(corners)
+        assert isinstance(fast, SeparableLattice)
+        assert torch.equal(fast.nearest(queries), slow.nearest(queries))
+
+
+def test_covered_equals_the_pyramid():
+    points = separable_grid().points(0)
+    gen = torch.Generator().manual_seed(2)
+    xy = torch.rand(300, 2, generator=gen) * torch.tensor([400., 300.])
+    rects = torch.cat([xy, xy + torch.rand(300, 2, generator=gen) * 30], 1)
+    rects[0] = torch.tensor([50., 50., 40., 60.])  # empty
+    fast = lattice_search(points).covered(rects)
+    slow = BoundsPyramid(points).covered(rects)
+    as_set = [set(zip(o.tolist(), p.tolist())) for o, p in (fast, slow)]
+    assert as_set[0] == as_set[1] and len(as_set[0]) > 1000
+    assert len(fast[0]) == len(as_set[0])  # no point twice
