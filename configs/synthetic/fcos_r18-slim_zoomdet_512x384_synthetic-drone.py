@@ -29,6 +29,14 @@
 #   weight 0.1, the 'authors' preset, was not tried here). Written out in
 #   full: ZoomLoss()'s defaults are not a preset and may not stay these.
 # - OffsetNet starts from random weights: the benchmark runs offline.
+# - The offset network learns at the detector's rate (no lr_mult). With
+#   exp() distances, val seed 0: lr x1 AP 27.9 / AP75 26.1 / AP_s 26.9 /
+#   AP_m 64.9 / ZR_s 1.30, against lr x0.1 26.7 / 23.1 / 25.7 / 61.3 / 1.21.
+# The field, detection_grad and lr_mult choices above were measured with
+# the detector's old clamped box distances, whose regression died under a
+# moving field (see _base_/fcos_r18-slim_p2.py): part of what they avoided
+# was that failure. With exp() distances they still stand until re-measured
+# (the README's val table says which rows were).
 _base_ = './fcos_r18-slim_uniform_512x384_synthetic-drone.py'
 model = dict(data_preprocessor=dict(
     type='ZoomDetDataPreprocessor',
@@ -43,5 +51,3 @@ custom_hooks = [dict(type='BoxWarpHook')]
 train_dataloader = dict(dataset=dict(pipeline=_base_.zoom_train_pipeline))
 val_dataloader = dict(dataset=dict(pipeline=_base_.zoom_test_pipeline))
 test_dataloader = dict(dataset=dict(pipeline=_base_.zoom_test_pipeline))
-optim_wrapper = dict(paramwise_cfg=dict(custom_keys={
-    'data_preprocessor.offset_net': dict(lr_mult=0.1)}))

@@ -28,11 +28,8 @@ def test_same_detector_schedule_data_and_evaluation():
         k: pre_z[k] for k in PARENT_KEYS}
     assert (pre_u['type'], pre_z['type']) == ('DetDataPreprocessor',
                                               'ZoomDetDataPreprocessor')
-    optim_u, optim_z = dict(uniform['optim_wrapper']), dict(
-        zoomdet['optim_wrapper'])
-    assert optim_z.pop('paramwise_cfg') == {'custom_keys': {
-        'data_preprocessor.offset_net': {'lr_mult': 0.1}}}
-    assert optim_u == optim_z
+    # the offset network learns at the detector's rate
+    assert uniform['optim_wrapper'] == zoomdet['optim_wrapper']
     assert zoomdet['custom_hooks'] == [{'type': 'BoxWarpHook'}]
     assert 'custom_hooks' not in uniform or not uniform['custom_hooks']
 
