@@ -694,7 +694,7 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
                     getattr(sample, key).sem_seg = grid.unwarp(
                         0, seg[None].float(), mode='nearest',
                         size=original)[0].to(seg.dtype)
-            # a pipeline without LoadAnnotations (DetInferencer drops it)
+            # a pipeline without LoadAnnotations (an inference-only config)
             # still packs an empty gt_instances
             if 'bboxes' in sample.get('gt_instances', {}):
                 sample.set_metainfo(dict(zoom_gt_ratios=original_box_ratios(
