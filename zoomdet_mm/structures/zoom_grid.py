@@ -28,9 +28,11 @@ boxes                     ``to_zoomed`` (eq. 15-17)    ``to_source``
 plus ``magnification`` (eq. 9), the differentiable zoom ratio of boxes, and
 ``box_magnification``, the area ratio of their transformed boxes (the
 paper's ZR metric).
-Grids come from offsets (``from_offsets``, the paper's parametrisation) or
+Grids come from offsets (``from_offsets``, the paper's parametrisation),
 from per-axis sampling densities (``from_axis_densities``: separable and
-fold-free).
+fold-free) or from source positions on a coarse lattice (``from_lattice``:
+the saliency attraction of ``saliency.attraction``). ``unzoom_features``
+resamples features of the canvas back onto the uniform layout (LZU).
 
 Shapes are ``(h, w)`` pixels. Batches may mix valid sizes inside one padded
 tensor: image ``i`` occupies the top-left ``src_shapes[i]`` of the source
@@ -264,6 +266,61 @@ class ZoomGrid:
         return cls(grid, src_shapes, out_shapes)
 
     @classmethod
+    def from_lattice(cls, positions: Tensor, src_shape: Shapes,
+                     out_shape: Shapes,
+                     out_pad_shape: Optional[Shape] = None) -> 'ZoomGrid':
+        """A grid from source positions on a coarse lattice (the saliency
+        generators: ``structures.saliency.attraction``).
+
+        Args:
+            positions: ``(B, m, n, 2)`` positions ``(x, y)`` as fractions
+                of each valid source (0 and 1 its edges), at the lattice
+                nodes spanning each valid canvas edge to edge (node ``c`` at
+                ``c / (n - 1)`` of its width); interpolated bilinearly to the
+                canvas pixel centres, held at the edge values beyond the
+                valid canvas. The lattice itself gives the uniform resize.
+            src_shape: valid source ``(h, w)``, one for all or one per image.
+            out_shape: valid canvas ``(h, w)``, one for all or one per image.
+            out_pad_shape: ``(H, W)`` of the padded canvas; defaults to the
+                largest ``out_shape``.
+        """
+        if positions.ndim != 4 or positions.shape[-1] != 2 or min(
+                positions.shape[1:3]) < 2:
+            raise ValueError('positions must be (B, m, n, 2) with m, n >= 2, '
+                             f'got {tuple(positions.shape)}')
+        if not bool(torch.isfinite(positions).all()):
+            raise ValueError('positions contain NaN or Inf: the saliency '
+                             'network diverged (lower its learning rate)')
+        batch = positions.shape[0]
+        src_shapes = _as_shapes(src_shape, batch)
+        out_shapes = _as_shapes(out_shape, batch)
+        if out_pad_shape is None:
+            out_pad_shape = (max(h for h, _ in out_shapes),
+                             max(w for _, w in out_shapes))
+        pad_h, pad_w = (int(s) for s in out_pad_shape)
+        device = positions.device
+        dtype = torch.promote_types(positions.dtype, torch.float32)
+        with _no_autocast(device):
+            lattice = positions.to(dtype).permute(0, 3, 1, 2)
+            rows = []
+            for i, ((h, w), (hs, ws)) in enumerate(zip(out_shapes,
+                                                       src_shapes)):
+                # align_corners=True: -1 / +1 are the first / last node,
+                # i.e. the canvas edges 0 and w
+                xs = (torch.arange(pad_w, dtype=dtype, device=device)
+                      + 0.5) * (2.0 / w) - 1.0
+                ys = (torch.arange(pad_h, dtype=dtype, device=device)
+                      + 0.5) * (2.0 / h) - 1.0
+                where = torch.stack(torch.meshgrid(xs, ys, indexing='xy'),
+                                    dim=-1)[None]
+                dense = F.grid_sample(lattice[i:i + 1], where,
+                                      mode='bilinear', padding_mode='border',
+                                      align_corners=True)[0]
+                scale = torch.tensor([ws, hs], dtype=dtype, device=device)
+                rows.append(dense.permute(1, 2, 0) * scale)
+        return cls(torch.stack(rows), src_shapes, out_shapes)
+
+    @classmethod
     def uniform(cls, src_shape: Shapes, out_shape: Shapes,
                 out_pad_shape: Optional[Shape] = None,
                 batch_size: Optional[int] = None,
@@ -444,6 +501,81 @@ class ZoomGrid:
                 canvas.to(device=device, dtype=dtype),
                 norm[None].expand(canvas.shape[0], -1, -1, -1), mode=mode,
                 padding_mode='border', align_corners=False)
+
+    def unzoom_features(self, features: Tensor, stride: float,
+                        step: float = 8.0) -> Tensor:
+        """Resample feature maps computed on the zoomed canvas back onto the
+        uniform layout (LZU's unzoom), at one pyramid level.
+
+        Cell ``(r, c)`` of image ``i`` has its centre at canvas pixel
+        ``((c + 0.5) s, (r + 0.5) s)`` of the *uniform* resize, which shows
+        the source point ``p`` there; it takes the feature at the zoomed
+        canvas position of ``p``, bilinearly. That position is the exact
+        inverse (``points_to_zoomed(mode='exact')``) on a lattice of every
+        ``step``-th canvas pixel, computed once per grid for all levels, and
+        bilinear in between: a uniform grid gives the features back (to
+        float rounding).
+
+        Args:
+            features: ``(B, C, H_f, W_f)`` features of the padded canvas
+                batch, cell ``(r, c)`` covering canvas pixels
+                ``[c s, (c + 1) s)``.
+            stride: ``s``, canvas pixels per feature cell.
+            step: the spacing of the exactly inverted lattice, canvas
+                pixels.
+
+        Returns:
+            ``(B, C, H_f, W_f)`` in the features' dtype; the sampling
+            positions carry no gradient, the features do.
+        """
+        if features.ndim != 4 or features.shape[0] != len(self):
+            raise ValueError(f'features must be ({len(self)}, C, H, W), got '
+                             f'{tuple(features.shape)}')
+        hf, wf = features.shape[-2:]
+        lattice = self._uniform_inverse(step, (hf * stride, wf * stride))
+        ny, nx = lattice.shape[-2:]
+        dtype = lattice.dtype
+        with torch.no_grad(), _no_autocast(lattice.device):
+            xs = (torch.arange(wf, dtype=dtype, device=lattice.device)
+                  + 0.5) * (stride * 2.0 / (step * (nx - 1))) - 1.0
+            ys = (torch.arange(hf, dtype=dtype, device=lattice.device)
+                  + 0.5) * (stride * 2.0 / (step * (ny - 1))) - 1.0
+            cells = torch.stack(torch.meshgrid(xs, ys, indexing='xy'),
+                                dim=-1)[None].expand(len(self), -1, -1, -1)
+            zoomed = F.grid_sample(lattice, cells, mode='bilinear',
+                                   align_corners=True)
+            where = torch.stack(
+                [pixel_to_normalized(zoomed[:, 0], stride * wf),
+                 pixel_to_normalized(zoomed[:, 1], stride * hf)], dim=-1)
+        return F.grid_sample(features, where.to(features), mode='bilinear',
+                             padding_mode='border', align_corners=False)
+
+    def _uniform_inverse(self, step: float, extent: Tuple[float, float]
+                         ) -> Tensor:
+        """``(B, 2, n_y, n_x)`` zoomed canvas positions of the source points
+        that the uniform resize shows at canvas points ``(k step, l step)``,
+        the lattice covering ``extent`` (canvas pixels); cached per step and
+        extent."""
+        key = (float(step), int(math.ceil(extent[0] / step)),
+               int(math.ceil(extent[1] / step)))
+        cache = self.__dict__.setdefault('_inverse_cache', {})
+        if key not in cache:
+            ny, nx = key[1] + 1, key[2] + 1
+            dtype, device = self.grid.dtype, self.grid.device
+            with torch.no_grad(), _no_autocast(device):
+                xs = torch.arange(nx, dtype=dtype, device=device) * step
+                ys = torch.arange(ny, dtype=dtype, device=device) * step
+                points = torch.stack(torch.meshgrid(xs, ys, indexing='xy'),
+                                     dim=-1).reshape(-1, 2)
+                out = []
+                for i in range(len(self)):
+                    (hs, ws), (ho, wo) = (self.src_shapes[i],
+                                          self.out_shapes[i])
+                    source = points * points.new_tensor([ws / wo, hs / ho])
+                    zoomed = self.points_to_zoomed(i, source, mode='exact')
+                    out.append(zoomed.reshape(ny, nx, 2).permute(2, 0, 1))
+            cache[key] = torch.stack(out)
+        return cache[key]
 
     # ------------------------------------------------------------------
     # points: zoomed -> source (bilinear, extended) and its inverse
