@@ -144,12 +144,12 @@ def _perturb_offsets(model: torch.nn.Module, cfg: Config,
     densities of about 1/2x..2x along each axis, a zoom that moves boxes
     by several pixels but can neither fold nor shear."""
     pre = model.data_preprocessor
-    conv = pre.offset_net.offset_conv
+    conv = pre.zoom_generator.offset_net.offset_conv
     generator = torch.Generator().manual_seed(0)
     with torch.no_grad():
         conv.weight.normal_(0.0, 1.0, generator=generator)
     seen: List[torch.Tensor] = []
-    probe = pre.offset_net.register_forward_hook(
+    probe = pre.zoom_generator.offset_net.register_forward_hook(
         lambda module, args, out: seen.append(out))
     zoomdet_mm.attach(model)
     try:

@@ -242,6 +242,7 @@ def test_zoomdet_preprocessor_builds_offline(monkeypatch):
     register_all_modules()
     pre = load(PAPER_ZOOM_CONFIGS[0]).model.data_preprocessor
     module = MODELS.build(pre)
-    assert module.offset_net.pretrained == 'torchvision://resnet18'
+    assert module.zoom_generator.offset_net.pretrained == \
+        'torchvision://resnet18'
     assert (module.zoom_loss.preset, module.zoom_loss.alpha,
             module.zoom_loss.loss_weight) == ('authors', 8.0, 0.1)

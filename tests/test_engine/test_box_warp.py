@@ -56,7 +56,8 @@ def test_runner_checkpoint_is_tested_by_mmdet_tools_test(tiny_coco,
     runner.train()
     ckpt = osp.join(work, 'iter_2.pth')
     state = torch.load(ckpt, map_location='cpu')['state_dict']
-    assert any(k.startswith('data_preprocessor.offset_net.') for k in state)
+    assert any(k.startswith('data_preprocessor.zoom_generator.offset_net.')
+               for k in state)
     cfg_file = str(tmp_path / 'zoomdet_tiny.py')
     cfg.dump(cfg_file)
     proc = subprocess.run(

@@ -34,7 +34,7 @@ import zoomdet_mm
 
 LR = 0.1
 KIND = 'retinanet'
-OFFSET_PREFIX = 'data_preprocessor.offset_net.'
+OFFSET_PREFIX = 'data_preprocessor.zoom_generator.offset_net.'
 
 
 def _free_port() -> int:
@@ -51,7 +51,7 @@ def _split(batch: dict) -> list:
 def _make_offsets_nonzero(model: torch.nn.Module) -> None:
     """A fresh OffsetNet's last conv is zero, so only that conv would get a
     gradient; a small fixed weight makes every OffsetNet layer train."""
-    conv = model.data_preprocessor.offset_net.offset_conv
+    conv = model.data_preprocessor.zoom_generator.offset_net.offset_conv
     gen = torch.Generator().manual_seed(3)
     with torch.no_grad():
         conv.weight.copy_(torch.randn(conv.weight.shape, generator=gen)

@@ -57,8 +57,8 @@ def zoom_and_plain(kind: str, data: dict, work_dir: str,
     missing, unexpected = zoom.load_state_dict(plain.state_dict(),
                                                strict=False)
     assert not unexpected
-    assert missing and all(k.startswith('data_preprocessor.offset_net.')
-                           for k in missing)
+    prefix = 'data_preprocessor.zoom_generator.offset_net.'
+    assert missing and all(k.startswith(prefix) for k in missing)
     zoomdet_mm.attach(zoom)
     return plain_cfg, plain, zoom
 
@@ -76,7 +76,8 @@ def test_zero_offsets_exact_boxes_train_like_the_plain_detector(
     cfg, plain, zoom = zoom_and_plain(kind, tiny_coco, str(tmp_path),
                                       box_transform='exact')
     assert not any(p.abs().sum() for p in
-                   zoom.data_preprocessor.offset_net.offset_conv.parameters())
+                   zoom.data_preprocessor.zoom_generator.offset_net
+                   .offset_conv.parameters())
     if resize == '0.8x':
         _fractional_resize(cfg)
     batch = first_batch(cfg, 'train')

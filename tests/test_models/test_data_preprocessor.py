@@ -73,7 +73,8 @@ def test_predictions_come_back_through_the_grid(tiny_coco, tmp_path):
     the samples get their source metainfo back."""
     cfg = zoomdet_cfg('faster_rcnn', tiny_coco, str(tmp_path))
     model = build_detector(cfg).eval()
-    model.data_preprocessor.offset_net = FixedOffsets(radial_offsets())
+    model.data_preprocessor.zoom_generator.offset_net = FixedOffsets(
+        radial_offsets())
     zoomdet_mm.attach(model, keep_grid=True)
     batch = first_batch(cfg, 'test', batch_size=2)
     source_meta = [dict(s.metainfo) for s in batch['data_samples']]
@@ -105,7 +106,7 @@ def test_train_step_zooms_gt_and_trains_the_offset_net(kind, tiny_coco,
                                                        tmp_path):
     cfg = zoomdet_cfg(kind, tiny_coco, str(tmp_path))
     model = build_detector(cfg).train()
-    conv = model.data_preprocessor.offset_net.offset_conv
+    conv = model.data_preprocessor.zoom_generator.offset_net.offset_conv
     nn.init.normal_(conv.weight, std=1e-3)  # a non-uniform grid
     zoomdet_mm.attach(model)
     batch = first_batch(cfg, 'train')
@@ -121,7 +122,8 @@ def test_train_step_zooms_gt_and_trains_the_offset_net(kind, tiny_coco,
     assert 'zoom_ratio' in losses
     loss, _ = model.parse_losses(losses)
     loss.backward()
-    grads = [p.grad for p in model.data_preprocessor.offset_net.parameters()]
+    net = model.data_preprocessor.zoom_generator.offset_net
+    grads = [p.grad for p in net.parameters()]
     assert all(g is not None for g in grads)
     assert sum(g.abs().sum() for g in grads) > 0
 
@@ -141,7 +143,7 @@ def test_zoom_loss_gradient_magnifies_the_boxes(tiny_coco, tmp_path):
     before = mean_ratio_and_loss()
     before['loss_zoom'].backward()
     with torch.no_grad():
-        for p in pre.offset_net.parameters():
+        for p in pre.zoom_generator.offset_net.parameters():
             if p.grad is not None:
                 p -= 1e-4 * p.grad / (p.grad.norm() + 1e-12)
     after = mean_ratio_and_loss()
@@ -214,7 +216,7 @@ def test_without_detection_grad_only_the_zoom_loss_trains_offsets(
     assert not data['inputs'].requires_grad
     losses = model(**data, mode='loss')
     losses['loss_zoom'].backward()
-    conv = model.data_preprocessor.offset_net.offset_conv
+    conv = model.data_preprocessor.zoom_generator.offset_net.offset_conv
     assert conv.weight.grad.abs().sum() > 0
 
 
@@ -240,7 +242,8 @@ def test_the_zoom_leaves_the_detector_initialisation_alone(kind, tiny_coco,
     # the zoom modules are random too, and depend on the seed
     other = build_detector(zoomdet_cfg(kind, tiny_coco, str(tmp_path)),
                            seed=1)
-    weight = 'data_preprocessor.offset_net.backbone.conv1.weight'
+    weight = ('data_preprocessor.zoom_generator.offset_net.backbone.conv1.'
+              'weight')
     assert not torch.equal(zoom.state_dict()[weight],
                            other.state_dict()[weight])
 
@@ -260,7 +263,7 @@ def test_normalising_after_the_warp_equals_normalising_before(tiny_coco,
             seen.append(images)
             return super().forward(images)
 
-    pre.offset_net = Recording(radial_offsets())
+    pre.zoom_generator.offset_net = Recording(radial_offsets())
     zoomdet_mm.attach(model)
     batch = first_batch(cfg, 'test', batch_size=2)
     with torch.no_grad():
@@ -353,7 +356,7 @@ def test_separable_field_trains_and_starts_uniform(tiny_coco, tmp_path):
         uniform = ZoomGrid.uniform(s.zoom_grid.src_shapes,
                                    s.zoom_grid.out_shapes)
         torch.testing.assert_close(s.zoom_grid.grid, uniform.grid)
-    conv = model.data_preprocessor.offset_net.offset_conv
+    conv = model.data_preprocessor.zoom_generator.offset_net.offset_conv
     nn.init.normal_(conv.weight, std=0.5)
     data = model.data_preprocessor(copy.deepcopy(batch), True)
     grid = data['data_samples'][0].zoom_grid

@@ -55,7 +55,7 @@ def zoomdet(sets, work_dir, field, deep=False):
     and the output then sees the whole small image (and the padding)."""
     model = build_detector(_cfg(sets, SIZES[-1], work_dir,
                                 field=field)).eval()
-    net = model.data_preprocessor.offset_net
+    net = model.data_preprocessor.zoom_generator.offset_net
     gen = torch.Generator().manual_seed(0)
     with torch.no_grad():
         net.offset_conv.weight.copy_(

@@ -152,7 +152,7 @@ def with_seg(shapes):
 def test_disabled_has_the_parents_attributes_and_no_parameters():
     pre = disabled()
     assert not hasattr(pre, 'mean') and pre._enable_normalize is False
-    assert pre.offset_net is None and pre.zoom_loss is None
+    assert pre.zoom_generator is None and pre.zoom_loss is None
     assert not list(pre.parameters()) and not list(pre.buffers())
     pre = disabled(mean=[0, 0, 0], std=[1, 1, 1])
     assert pre._enable_normalize

@@ -61,7 +61,7 @@ class RadialOffsets(nn.Module):
 
 def zoom_with(offsets: nn.Module, **kwargs) -> nn.Module:
     pre = MODELS.build(dict(type='ZoomDetDataPreprocessor', **kwargs))
-    pre.offset_net = offsets
+    pre.zoom_generator.offset_net = offsets
     zoomdet_mm.attach(Holder(pre))
     return pre
 

@@ -54,7 +54,7 @@ def zoomdet_files(tiny_coco: dict,
     cfg.dump(config)
     model = build_detector(cfg)
     generator = torch.Generator().manual_seed(0)
-    conv = model.data_preprocessor.offset_net.offset_conv
+    conv = model.data_preprocessor.zoom_generator.offset_net.offset_conv
     with torch.no_grad():  # offsets of about 0.08 (RMS): a few pixels
         conv.weight.normal_(0.0, 0.03, generator=generator)
     checkpoint = str(root / 'zoomdet_tiny.pth')
@@ -222,7 +222,7 @@ def test_zoom_cost_side_by_side(zoomdet_files, tmp_path):
     # the twins share every weight but the offset network's
     offset_params = sum(
         p.numel() for p in build_detector_from(zoomdet_files['config'])
-        .data_preprocessor.offset_net.parameters())
+        .data_preprocessor.zoom_generator.offset_net.parameters())
     assert rows['zoomdet']['params'] - rows['uniform']['params'] == \
         offset_params
     assert rows['zoomdet']['flops'] > rows['uniform']['flops']

@@ -142,10 +142,10 @@ def randomize_offset_conv(model: nn.Module, batch: dict, rms: float,
     channel (no overall shift) and root mean square ``rms`` (offsets are
     affine in the weights and bias)."""
     preprocessor = model.data_preprocessor
-    conv = preprocessor.offset_net.offset_conv
+    conv = preprocessor.zoom_generator.offset_net.offset_conv
     generator = torch.Generator().manual_seed(seed)
     offsets: List[Tensor] = []
-    handle = preprocessor.offset_net.register_forward_hook(
+    handle = preprocessor.zoom_generator.offset_net.register_forward_hook(
         lambda module, args, output: offsets.append(output))
     try:
         with torch.no_grad():

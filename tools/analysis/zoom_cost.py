@@ -46,7 +46,9 @@ def build_pair(cfg: Config):
                          'ZoomDetDataPreprocessor)')
     uniform_cfg = copy.deepcopy(cfg.model)
     pre = uniform_cfg.data_preprocessor
-    for key in ('offset_net', 'zoom_loss', 'downsample', 'offset_input',
+    for key in ('zoom_generator', 'offset_net', 'field', 'max_axis_zoom',
+                'offset_jitter', 'box_space', 'zoom_loss', 'downsample',
+                'offset_input',
                 'box_transform', 'detection_grad', 'enabled'):
         pre.pop(key, None)
     pre.type = 'DetDataPreprocessor'

@@ -43,8 +43,8 @@ def count_flops(model: nn.Module, batch: dict) -> Dict[str, float]:
     """FLOPs (mmengine's multiply-add count) of one test forward on
     ``batch`` (a dataloader batch), and the parameters.
 
-    The counter sees the detector on its input; for ZoomDet the offset
-    network on its input is counted too, and each bilinear resampling as 4
+    The counter sees the detector on its input; for ZoomDet the zoom
+    generator's network on its input is counted too, and each bilinear resampling as 4
     multiply-adds per output value (``grid_sample`` is invisible to it).
     """
     data = model.data_preprocessor(copy.deepcopy(batch), False)
@@ -63,9 +63,11 @@ def count_flops(model: nn.Module, batch: dict) -> Dict[str, float]:
         small = pre.offset_input(source, [tuple(source.shape[-2:])],
                                  [tuple(sample.img_shape)],
                                  tuple(sample.batch_input_shape))
-        if any(p.numel() for p in pre.offset_net.parameters()):
+        network = pre.zoom_generator.image_network
+        if network is not None and any(p.numel()
+                                       for p in network.parameters()):
             offset_info = get_model_complexity_info(
-                pre.offset_net, inputs=(small,), show_table=False,
+                network, inputs=(small,), show_table=False,
                 show_arch=False)
             flops += float(offset_info['flops'])
         flops += 4 * (small.numel() + data['inputs'].numel())

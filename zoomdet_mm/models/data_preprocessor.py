@@ -20,6 +20,7 @@ from mmengine.structures import InstanceData
 from torch import Tensor
 
 from ..structures import ZoomGrid, original_box_ratios
+from .zoom_generators import ZoomLayout
 
 Shape = Tuple[int, int]
 
@@ -102,11 +103,12 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
     """mmdet's ``DetDataPreprocessor`` followed by the ZoomDet zoom.
 
     After the parent has padded and stacked the batch (the *source*, kept
-    un-normalised), a uniform copy downsampled by ``downsample`` goes
-    through ``offset_net``; the offsets define a ``ZoomGrid`` from the
-    canvas to the source, and the source is warped onto the canvas the
-    detector sees. Normalisation (``mean`` / ``std``) runs on the canvas
-    and on the offset network's input, after resampling: a per-channel
+    un-normalised), a uniform copy downsampled by ``downsample`` goes to
+    the ``zoom_generator`` (ZoomDet's: ``OffsetNet`` and its offsets),
+    which returns a ``ZoomGrid`` from the canvas to the source, and the
+    source is warped onto the canvas the detector sees. Normalisation
+    (``mean`` / ``std``) runs on the canvas and on the generator's input,
+    after resampling: a per-channel
     affine map commutes with bilinear sampling, whose weights sum to one,
     and the source has up to ``(source / canvas)^2`` times more pixels.
     The canvas has the source's shape, or ``zoom_canvas_shape`` from the
@@ -125,9 +127,17 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
     Batch augments run after the zoom, on the canvas.
 
     Args:
-        offset_net: config of the offset network (``OffsetNet``).
+        zoom_generator: config of the zoom generator, a registered module
+            that makes the batch's grid from the small copy (and, when it
+            says so, the GT): ``OffsetFieldGenerator`` (ZoomDet, the
+            default), ``SaliencyGenerator``, ``KDEGenerator`` (FOVEA).
+            ``None``: ``OffsetFieldGenerator`` built from ``offset_net``,
+            ``field``, ``max_axis_zoom`` and ``offset_jitter``, which are
+            its arguments (see it); with a ``zoom_generator`` they must be
+            left unset.
+        offset_net: config of the offset network (default ``OffsetNet``).
         zoom_loss: config of the loss (``ZoomLoss``).
-        downsample: the offset network's input is the uniform canvas
+        downsample: the generator's input is the uniform canvas
             downsampled by this factor (>= 1). 2 keeps the FLOPs of the
             paper's OffsetNet within Table 8's +3.7 % of Faster R-CNN at
             800 x 1333.
@@ -136,43 +146,37 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
             so an object smaller than the footprint still shows as a faint
             blob) or ``'point'`` (bilinear at the pixel centres, as a plain
             resize; at a 6x reduction it skips most 4-12 px objects).
-        field: how the offset network's two output channels define the
-            grid. ``'offsets'`` (the paper): offsets ``(du, dv)`` added to
-            the uniform grid. ``'separable'``: log sampling densities, the
-            first averaged over rows into one per column, the second over
-            columns into one per row, bounded to
-            ``[1 / max_axis_zoom, max_axis_zoom]`` (``tanh``); the grid is
-            ``ZoomGrid.from_axis_densities``: fold-free and shear-free, so
-            a zoomed box is still a tight box, at the price of zooming
-            whole rows and columns. Both start at the uniform grid (a zero
-            output).
-        max_axis_zoom: the largest magnification along one axis of the
-            ``'separable'`` field (> 1).
-        offset_jitter: config of a module (e.g. ``RandomOffsets``) whose
-            offsets are added to the offset network's in training only: a
-            random smooth warp on top of the learned zoom, the geometric
-            augmentation the ``random-warp`` control row gets alone.
-            ``None``: none.
+        field: ``'offsets'`` (default) or ``'separable'``.
+        max_axis_zoom: the ``'separable'`` field's bound (default 4).
+        offset_jitter: a random warp added in training (default none).
         box_transform: ``'nearest'`` (paper) or ``'exact'`` for the GT.
         detection_grad: whether the detection loss trains the offset
             network through the warp (the paper: both losses do). False
             leaves it to the zoom loss alone and saves the backward pass
             through the detector's frozen stem to its input (about a
             quarter of a Faster R-CNN R50 training step on CPU).
+        box_space: where the detector's boxes live. ``'zoomed'`` (ZoomDet,
+            Saliency, FOVEA here): the GT moves onto the canvas and the
+            hook maps predictions back. ``'uniform'`` (LZU): the GT and the
+            predictions stay in the uniform resize's canvas, and the
+            backbone must be an ``LZUBackbone``, which unzooms its features
+            by the inverse grid (each sample's ``zoom_feature_grid``).
         enabled: False gives the plain parent preprocessor.
         **kwargs: every argument of ``DetDataPreprocessor``.
     """
 
     def __init__(self,
-                 offset_net: dict = dict(type='OffsetNet'),
+                 zoom_generator: Optional[dict] = None,
+                 offset_net: Optional[dict] = None,
                  zoom_loss: dict = dict(type='ZoomLoss'),
                  downsample: float = 2.0,
                  offset_input: str = 'area',
-                 field: str = 'offsets',
-                 max_axis_zoom: float = 4.0,
+                 field: Optional[str] = None,
+                 max_axis_zoom: Optional[float] = None,
                  offset_jitter: Optional[dict] = None,
                  box_transform: str = 'nearest',
                  detection_grad: bool = True,
+                 box_space: str = 'zoomed',
                  enabled: bool = True,
                  batch_augments: Optional[List[dict]] = None,
                  **kwargs) -> None:
@@ -183,36 +187,43 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
         if offset_input not in ('area', 'point'):
             raise ValueError("ZoomDetDataPreprocessor offset_input must be "
                              f"'area' or 'point', got {offset_input!r}")
-        if field not in ('offsets', 'separable'):
-            raise ValueError("ZoomDetDataPreprocessor field must be "
-                             f"'offsets' or 'separable', got {field!r}")
-        if not max_axis_zoom > 1:
-            raise ValueError('ZoomDetDataPreprocessor max_axis_zoom must be '
-                             f'> 1, got {max_axis_zoom}')
-        if field == 'separable' and offset_jitter is not None:
-            raise ValueError('offset_jitter adds offsets: use it with '
-                             "field='offsets'")
         if box_transform not in ('nearest', 'exact'):
             raise ValueError("ZoomDetDataPreprocessor box_transform must be "
                              f"'nearest' or 'exact', got {box_transform!r}")
+        if box_space not in ('zoomed', 'uniform'):
+            raise ValueError("ZoomDetDataPreprocessor box_space must be "
+                             f"'zoomed' or 'uniform', got {box_space!r}")
+        legacy = dict(offset_net=offset_net, field=field,
+                      max_axis_zoom=max_axis_zoom,
+                      offset_jitter=offset_jitter)
+        given = sorted(k for k, v in legacy.items() if v is not None)
+        if zoom_generator is None:
+            zoom_generator = dict(type='OffsetFieldGenerator', **{
+                k: v for k, v in legacy.items() if v is not None})
+        elif given:
+            raise ValueError(
+                f'ZoomDetDataPreprocessor: {given} are the arguments of the '
+                'default OffsetFieldGenerator, but zoom_generator='
+                f"{zoom_generator.get('type')!r} is given: set them to None "
+                '(a child config of a ZoomDet config: offset_net=None, '
+                'field=None), or put them inside zoom_generator')
         self.enabled = enabled
         # Disabled, nothing is built: no parameter that DDP
         # (find_unused_parameters=False) would find unused.
-        self.offset_net: Optional[nn.Module] = None
-        self.offset_jitter: Optional[nn.Module] = None
+        self.zoom_generator: Optional[nn.Module] = None
         self.zoom_loss: Optional[nn.Module] = None
         if enabled:
             with zoom_random_stream():
-                self.offset_net = MODELS.build(offset_net)
-                self.offset_jitter = None if offset_jitter is None else \
-                    MODELS.build(offset_jitter)
+                self.zoom_generator = MODELS.build(zoom_generator)
             self.zoom_loss = MODELS.build(zoom_loss)
         self.downsample = float(downsample)
         self.offset_input_mode = offset_input
-        self.field = field
-        self.max_axis_zoom = float(max_axis_zoom)
         self.box_transform = box_transform
         self.detection_grad = detection_grad
+        self.box_space = box_space
+        # checkpoints written before the zoom generators kept the offset
+        # network at data_preprocessor.offset_net
+        self._register_load_state_dict_pre_hook(_rename_offset_net)
         # (weak reference to the detector, id of its box-warp forward hook)
         self._hook: Optional[Tuple[weakref.ref, int]] = None
 
@@ -261,10 +272,11 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
 
     def init_weights(self) -> None:
         """mmengine initialises a detector's children that define this:
-        without it the offset network's ``pretrained`` would never load."""
-        if hasattr(self.offset_net, 'init_weights'):
+        without it the offset network's ``pretrained`` would never load
+        (the generator's random numbers come from the zoom's own stream)."""
+        if hasattr(self.zoom_generator, 'init_weights'):
             with zoom_random_stream():
-                self.offset_net.init_weights()
+                self.zoom_generator.init_weights()
 
     # ------------------------------------------------------------------
     def forward(self, data: dict, training: bool = False) -> dict:
@@ -399,94 +411,6 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
                 inputs[i:i + 1, :, :hs, :ws], (h, w))[0]
         return self.normalize(out, small)
 
-    def offset_cells(self, small: Tensor, small_shapes: Sequence[Shape],
-                     training: bool) -> List[Tensor]:
-        """Each image's ``(2, n_i, m_i)`` offset network output over its own
-        cells (``offset_jitter`` added in training).
-
-        An image's field must not depend on what it is batched with. In
-        eval mode each group of same-sized images runs on its own unpadded
-        small input; in train mode the batch runs at once (batch norm needs
-        its statistics) and each image keeps the cells over its own extent.
-        A network without an ``out_stride`` attribute (e.g. a stand-in that
-        returns a fixed field) runs on the batch, its output spanning the
-        padded canvas: then every image keeps all cells.
-        """
-        stride = getattr(self.offset_net, 'out_stride', None)
-
-        def run(x: Tensor) -> Tensor:
-            out = self.offset_net(x)
-            if training and self.offset_jitter is not None:
-                out = out + F.interpolate(
-                    self.offset_jitter(x), size=out.shape[-2:],
-                    mode='bilinear', align_corners=False)
-            return out
-
-        if stride is None:
-            return list(run(small))
-        own = [(math.ceil(h / stride), math.ceil(w / stride))
-               for h, w in small_shapes]
-        if self.offset_net.training:
-            out = run(small)
-            return [out[i, :, :n, :m] for i, (n, m) in enumerate(own)]
-        cells: List[Optional[Tensor]] = [None] * len(small_shapes)
-        for shape in dict.fromkeys(small_shapes):
-            index = [i for i, s in enumerate(small_shapes) if s == shape]
-            out = run(small[index, :, :shape[0], :shape[1]])
-            for k, i in enumerate(index):
-                cells[i] = out[k]
-        return cells
-
-    def make_grid(self, cells: Sequence[Tensor],
-                  src_shapes: Sequence[Shape], canvas_shapes: Sequence[Shape],
-                  canvas_pad: Shape) -> ZoomGrid:
-        """The batch's grid from each image's cells (``offset_cells``), read
-        as ``field`` says. A cell spans ``downsample x out_stride`` canvas
-        pixels from the image's top-left corner, whatever the batch's
-        padding; beyond its valid canvas the field is held constant."""
-        stride = getattr(self.offset_net, 'out_stride', None)
-        pad_h, pad_w = canvas_pad
-        if stride is None:  # cells span the padded canvas (offset_cells)
-            out_h, out_w = cells[0].shape[-2:]
-            scale = (pad_h / out_h, pad_w / out_w)
-        else:
-            scale = (self.downsample * stride, ) * 2
-
-        def to_pixels(values: Tensor, size: Tuple[int, ...],
-                      pad: Tuple[int, ...]) -> Tensor:
-            """``(C, *cells)`` -> ``(C, *pad)``: bilinear over the cells,
-            cropped to the valid ``size``, edge values beyond it."""
-            mode = 'linear' if values.ndim == 2 else 'bilinear'
-            dense = F.interpolate(values[None], scale_factor=scale[-len(
-                size):], mode=mode, align_corners=False,
-                recompute_scale_factor=False)[0]
-            dense = dense[(slice(None), ) + tuple(slice(0, n) for n in size)]
-            gap = [p - n for p, n in zip(pad, dense.shape[1:])]
-            if not any(gap):
-                return dense
-            widths = [w for g in reversed(gap) for w in (0, g)]
-            return F.pad(dense[None], widths, mode='replicate')[0]
-
-        if self.field == 'separable':
-            bound = math.log(self.max_axis_zoom)
-            dx, dy = [], []
-            for c, (h, w) in zip(cells, canvas_shapes):
-                log_x = bound * torch.tanh(c[0].mean(dim=0))
-                log_y = bound * torch.tanh(c[1].mean(dim=1))
-                dx.append(to_pixels(log_x.exp()[None], (w, ), (pad_w, ))[0])
-                dy.append(to_pixels(log_y.exp()[None], (h, ), (pad_h, ))[0])
-            return ZoomGrid.from_axis_densities(
-                torch.stack(dx), torch.stack(dy), src_shapes, canvas_shapes,
-                out_pad_shape=canvas_pad)
-        if stride is None:
-            dense = F.interpolate(torch.stack(list(cells)), size=canvas_pad,
-                                  mode='bilinear', align_corners=False)
-        else:
-            dense = torch.stack([to_pixels(c, (h, w), (pad_h, pad_w))
-                                 for c, (h, w) in zip(cells, canvas_shapes)])
-        return ZoomGrid.from_offsets(dense, src_shapes, canvas_shapes,
-                                     out_pad_shape=canvas_pad)
-
     def zoom(self, inputs: Tensor, samples: List[DetDataSample],
              training: bool) -> Tensor:
         """Warp the source batch onto the canvas and update the samples.
@@ -508,15 +432,20 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
                                    max(w for _, w in canvas_shapes)))
         small = self.offset_input(inputs, src_shapes, canvas_shapes,
                                   canvas_pad)
-        cells = self.offset_cells(small, self._small_shapes(canvas_shapes),
-                                  training)
-        grid = self.make_grid(cells, src_shapes, canvas_shapes, canvas_pad)
+        layout = ZoomLayout(src_shapes, canvas_shapes, canvas_pad,
+                            self._small_shapes(canvas_shapes),
+                            self.downsample)
+        grid = self.zoom_generator(small, layout, samples, training)
         kept = ZoomGrid(grid.grid.detach(), src_shapes, canvas_shapes)
         canvas = self.normalize((grid if self.detection_grad else kept).warp(
             inputs, padding_value=self.pad_value), canvas_shapes)
+        # LZU: the boxes live in the uniform resize's canvas; the image
+        # grid goes to the backbone, which unzooms its features
+        boxes = kept if self.box_space == 'zoomed' else ZoomGrid.uniform(
+            src_shapes, canvas_shapes, canvas_pad, device=kept.grid.device)
         if training:
-            self._zoom_instances(grid, kept, samples)
-            self._zoom_pixel_labels(kept, samples)
+            self._zoom_instances(grid, boxes, samples)
+            self._zoom_pixel_labels(boxes, samples)
         for i, sample in enumerate(samples):
             source_meta = {k: sample.metainfo[k] for k in _CANVAS_KEYS
                            if k in sample.metainfo}
@@ -524,20 +453,23 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
             # ori_shape too: mask and semantic heads paste their outputs
             # at ori_shape, which must be the canvas the boxes live in
             sample.set_metainfo(dict(
-                zoom_grid=kept[i],
+                zoom_grid=boxes[i],
                 zoom_source_meta=source_meta,
                 img_shape=canvas_shapes[i],
                 ori_shape=canvas_shapes[i],
                 pad_shape=self._padded(canvas_shapes[i]),
                 batch_input_shape=canvas_pad,
                 scale_factor=(1.0, 1.0)))
+            if self.box_space == 'uniform':
+                sample.set_metainfo(dict(zoom_feature_grid=kept[i]))
         return canvas
 
-    def _zoom_instances(self, grid: ZoomGrid, kept: ZoomGrid,
+    def _zoom_instances(self, grid: ZoomGrid, boxes: ZoomGrid,
                         samples: List[DetDataSample]) -> None:
-        """GT boxes (and instance masks) -> canvas; pending zoom ratios
-        (differentiable through ``grid``); boxes the canvas does not show
-        -> ``ignored_instances``."""
+        """GT boxes (and instance masks) -> canvas by ``boxes`` (the image
+        grid, detached, or LZU's uniform one); pending zoom ratios
+        (differentiable through the image ``grid``); boxes the zoomed
+        canvas does not show -> ``ignored_instances``."""
         gt = [_box_tensor(s.gt_instances.bboxes) for s in samples]
         ratios = grid.magnification(gt)
         for s, b, m in zip(samples, gt, ratios):
@@ -548,26 +480,29 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
             s.set_metainfo(dict(zoom_ratios=PendingZoomRatios(m[chosen])))
             # No canvas pixel's footprint reaches these boxes (e.g. a
             # border strip the field pulled in): trained as positives they
-            # would be minimum-size boxes at the canvas edge.
+            # would be minimum-size boxes at the canvas edge. (Unzoomed
+            # features still cover every uniform cell: LZU keeps them.)
             unseen = (m.detach() <= 0).to(b.device)
+            if self.box_space == 'uniform':
+                unseen = torch.zeros_like(unseen)
             s.set_metainfo(dict(zoom_unseen=int(unseen.sum())))
             if unseen.any():
                 _move_to_ignored(s, unseen)
         for key in ('gt_instances', 'ignored_instances'):
             if not any(key in s for s in samples):
                 continue
-            boxes = [getattr(s, key).bboxes if key in s else
+            found = [getattr(s, key).bboxes if key in s else
                      gt[0].new_zeros(0, 4) for s in samples]
-            zoomed = grid.to_zoomed([_box_tensor(b).detach() for b in boxes],
-                                    mode=self.box_transform)
-            for s, b, z in zip(samples, boxes, zoomed):
+            zoomed = boxes.to_zoomed([_box_tensor(b).detach() for b in found],
+                                     mode=self.box_transform)
+            for s, b, z in zip(samples, found, zoomed):
                 if key in s:
                     getattr(s, key).bboxes = _like(b, z.to(
                         _box_tensor(b).dtype))
         for i, s in enumerate(samples):
             if 'masks' in s.gt_instances:
                 s.gt_instances.masks = self._zoom_masks(
-                    kept, i, s.gt_instances.masks)
+                    boxes, i, s.gt_instances.masks)
 
     def _canvas_extent(self, grid: ZoomGrid, index: int,
                        padded: bool) -> Shape:
@@ -703,6 +638,8 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
             sample.set_metainfo(source_meta)
             if not keep_grid:
                 del sample.zoom_grid
+                if 'zoom_feature_grid' in sample:
+                    del sample.zoom_feature_grid
 
 
 def _masks_to_original(grid: ZoomGrid, masks: Tensor, original: Shape,
@@ -750,3 +687,12 @@ def _cat_boxes(a, b):
     if isinstance(a, BaseBoxes):
         return type(a).cat([a, type(a)(_box_tensor(b))])
     return torch.cat([a, _box_tensor(b).to(a)])
+
+
+def _rename_offset_net(state_dict: dict, prefix: str, *args) -> None:
+    """``<prefix>offset_net.*`` (checkpoints written before the zoom
+    generators) -> ``<prefix>zoom_generator.offset_net.*``."""
+    old = prefix + 'offset_net.'
+    for key in [k for k in state_dict if k.startswith(old)]:
+        state_dict[prefix + 'zoom_generator.' + key[len(prefix):]] = \
+            state_dict.pop(key)

@@ -47,6 +47,8 @@ class OffsetNet(BaseModule):
         head_channels: channels of the upsampling head's first block (they
             halve per block, down to 16).
         norm_cfg: normalisation of the ResNet and the head.
+        out_channels: output channels: 2 for offsets (or axis densities),
+            1 for a saliency map (``SaliencyGenerator``: the same trunk).
         smoothing: standard deviation, in output cells, of a Gaussian blur
             of the offsets (0: none). It sets how smooth the field is
             independently of how fine the input is: a field that varies
@@ -71,6 +73,7 @@ class OffsetNet(BaseModule):
                  head_channels: int = 64,
                  norm_cfg: dict = dict(type='BN', requires_grad=True),
                  smoothing: float = 0.0,
+                 out_channels: int = 2,
                  pretrained: Optional[str] = None,
                  init_cfg: Optional[dict] = None) -> None:
         # mmengine's own Pretrained init would load a torchvision file into
@@ -127,7 +130,10 @@ class OffsetNet(BaseModule):
                 ConvModule(channels + skip, width, 3, padding=1,
                            norm_cfg=norm_cfg, act_cfg=dict(type='ReLU')))
             channels, stride, width = width, stride // 2, max(width // 2, 16)
-        self.offset_conv = nn.Conv2d(channels, 2, kernel_size=1)
+        if out_channels < 1:
+            raise ValueError('OffsetNet out_channels must be >= 1, got '
+                             f'{out_channels}')
+        self.offset_conv = nn.Conv2d(channels, out_channels, kernel_size=1)
         # Zero offsets at the start: the first iterations see the uniform
         # resize. Done here, not in init_weights, which mmengine only
         # reaches through a parent that defines it.
@@ -196,8 +202,8 @@ class OffsetNet(BaseModule):
                   f'{checkpoint}', logger='current')
 
     def forward(self, images: Tensor) -> Tensor:
-        """``(B, C, H, W)`` -> ``(B, 2, ceil(H / s), ceil(W / s))`` offsets,
-        ``s = out_stride``."""
+        """``(B, C, H, W)`` -> ``(B, out_channels, ceil(H / s), ceil(W /
+        s))`` (offsets), ``s = out_stride``."""
         feats: List[Tensor] = list(self.backbone(images))
         x = feats[1]
         for i, block in enumerate(self.up_blocks):

@@ -1,0 +1,62 @@
+"""The zoom generator interface: a registered module that makes the batch's
+``ZoomGrid`` (ARCHITECTURE.md sec. 5)."""
+from dataclasses import dataclass
+from typing import List, Optional, Sequence, Tuple
+
+import torch.nn as nn
+from mmdet.structures import DetDataSample
+from mmengine.model import BaseModule
+from torch import Tensor
+
+from ...structures import ZoomGrid
+
+Shape = Tuple[int, int]
+
+
+@dataclass(frozen=True)
+class ZoomLayout:
+    """Where each image of a batch lives, as the generator needs it.
+
+    Attributes:
+        src_shapes: valid source ``(h, w)`` of each image (source pixels,
+            where its GT boxes are while the grid is made).
+        canvas_shapes: valid canvas ``(h, w)`` of each image.
+        canvas_pad: ``(H, W)`` of the padded canvas batch.
+        small_shapes: valid ``(h, w)`` of each image in the small input.
+        downsample: canvas pixels per pixel of the small input.
+    """
+    src_shapes: List[Shape]
+    canvas_shapes: List[Shape]
+    canvas_pad: Shape
+    small_shapes: List[Shape]
+    downsample: float
+
+
+class ZoomGenerator(BaseModule):
+    """Base of the zoom generators: ``forward(small, layout, samples,
+    training) -> ZoomGrid``.
+
+    ``small`` is the ``(B, C, h, w)`` uniform, normalised copy of the batch
+    (``ZoomDetDataPreprocessor.offset_input``), image ``i`` in its top-left
+    ``layout.small_shapes[i]``. ``samples`` are the batch's data samples
+    with their GT still in source pixels (in training; at test they may
+    carry no GT). The grid maps every canvas pixel centre to a source
+    position and is differentiable in the generator's parameters. A
+    generator whose output does not depend on how the batch is padded or
+    composed gives every image the same grid alone or batched.
+    """
+
+    #: Whether the generator reads the samples' GT boxes in training: the
+    #: preprocessor then hands them over in source pixels.
+    uses_gt: bool = False
+
+    @property
+    def image_network(self) -> Optional[nn.Module]:
+        """The network that runs on ``small`` (its FLOPs are the
+        generator's), or None."""
+        return None
+
+    def forward(self, small: Tensor, layout: ZoomLayout,
+                samples: Optional[Sequence[DetDataSample]] = None,
+                training: bool = False) -> ZoomGrid:
+        raise NotImplementedError
