@@ -37,11 +37,29 @@ def _padded_coords(n: int, radius: int, dtype, device) -> Tensor:
             / (n - 1))
 
 
-def _attract_1d(weight: Tensor, kernel: Tensor) -> Tensor:
+def _pad(values: Tensor, radius: int, dims: Sequence[int],
+         padding: str) -> Tensor:
+    """``values`` continued by ``radius`` nodes each side along ``dims``:
+    the edge node repeated (``'replicate'``) or mirrored about the edge
+    node, as often as needed (``'reflect'``)."""
+    for dim in dims:
+        n = values.shape[dim]
+        index = torch.arange(-radius, n + radius, device=values.device)
+        if padding == 'replicate':
+            index = index.clamp(0, n - 1)
+        else:
+            period = 2 * (n - 1)
+            index = index.remainder(period)
+            index = torch.where(index > n - 1, period - index, index)
+        values = values.index_select(dim, index)
+    return values
+
+
+def _attract_1d(weight: Tensor, kernel: Tensor, padding: str) -> Tensor:
     """``(B, n)`` positive weights -> ``(B, n)`` attracted fractions."""
     r = kernel.numel() // 2
     n = weight.shape[-1]
-    padded = F.pad(weight[:, None], (r, r), mode='replicate')
+    padded = _pad(weight, r, (1, ), padding)[:, None]
     coords = _padded_coords(n, r, weight.dtype, weight.device)
     k = kernel.to(weight.dtype).view(1, 1, -1)
     num = F.conv1d(padded * coords, k)[:, 0]
@@ -49,28 +67,40 @@ def _attract_1d(weight: Tensor, kernel: Tensor) -> Tensor:
     return num / den
 
 
-def attraction(saliency: Tensor, fwhm: float,
-               separable: bool = False) -> Tensor:
+def attraction(saliency: Tensor, fwhm: float, separable: bool = False,
+               padding: str = 'replicate') -> Tensor:
     """Attracted lattice positions (Recasens et al. eq. 3-4).
 
     Each node moves to the saliency-weighted mean of the lattice positions
-    around it under a fixed Gaussian kernel, over a replication-padded map:
+    around it under a fixed Gaussian kernel, over a padded map:
     ``x = conv(S * P_x, k) / conv(S, k)``, the same for ``y``, then clamped
     to the source. ``separable`` (FOVEA's separable warp) attracts each
     axis by the saliency's marginal along it (the sum over rows for ``x``,
     over columns for ``y``): rows and columns stay straight, so boxes stay
-    boxes.
+    boxes. Computed in float64 with autocast off (a small lattice; in
+    float32 the kernel sums leave a uniform saliency's grid ~1e-6 of the
+    image off the uniform one, enough to reorder tied detector scores).
 
     Args:
         saliency: ``(B, m, n)`` positive saliency on the lattice, ``m, n >=
             2``; its scale does not matter.
         fwhm: the kernel's full width at half maximum, in lattice cells.
         separable: the separable variant.
+        padding: how the map continues beyond the lattice: ``'replicate'``
+            (Recasens) or ``'reflect'`` (FOVEA's anti-crop: a peak near an
+            edge then pulls as much from outside as from inside, so the
+            edge nodes stay on the edges and nothing of the image is
+            cropped; reflected again where the kernel is wider than the
+            lattice).
 
     Returns:
         ``(B, m, n, 2)`` positions ``(x, y)``, fractions of the valid
-        source in ``[0, 1]``; a constant saliency gives the lattice itself.
+        source in ``[0, 1]``, in ``promote(saliency.dtype, float32)``; a
+        constant saliency gives the lattice itself.
     """
+    if padding not in ('replicate', 'reflect'):
+        raise ValueError("attraction padding must be 'replicate' or "
+                         f"'reflect', got {padding!r}")
     if saliency.ndim != 3 or min(saliency.shape[1:]) < 2:
         raise ValueError('saliency must be (B, m, n) with m, n >= 2, got '
                          f'{tuple(saliency.shape)}')
@@ -78,18 +108,27 @@ def attraction(saliency: Tensor, fwhm: float,
             (saliency > 0).all()):
         raise ValueError('saliency must be positive and finite (a softmax '
                          'or a KDE plus a uniform floor)')
-    dtype = torch.promote_types(saliency.dtype, torch.float32)
-    saliency = saliency.to(dtype)
+    out_dtype = torch.promote_types(saliency.dtype, torch.float32)
+    dtype = torch.float64
     b, m, n = saliency.shape
     kernel = gaussian_kernel_1d(fwhm, dtype, saliency.device)
+    with torch.autocast(device_type=saliency.device.type, enabled=False):
+        positions = _attract(saliency.to(dtype), kernel, separable, padding)
+    return positions.to(out_dtype)
+
+
+def _attract(saliency: Tensor, kernel: Tensor, separable: bool,
+             padding: str) -> Tensor:
+    b, m, n = saliency.shape
+    dtype = saliency.dtype
     if separable:
-        x = _attract_1d(saliency.sum(dim=1), kernel)[:, None, :].expand(
-            b, m, n)
-        y = _attract_1d(saliency.sum(dim=2), kernel)[:, :, None].expand(
-            b, m, n)
+        x = _attract_1d(saliency.sum(dim=1), kernel, padding)[
+            :, None, :].expand(b, m, n)
+        y = _attract_1d(saliency.sum(dim=2), kernel, padding)[
+            :, :, None].expand(b, m, n)
     else:
         r = kernel.numel() // 2
-        padded = F.pad(saliency[:, None], (r, r, r, r), mode='replicate')
+        padded = _pad(saliency, r, (1, 2), padding)[:, None]
         px = _padded_coords(n, r, dtype, saliency.device)[None, :]
         py = _padded_coords(m, r, dtype, saliency.device)[:, None]
         k2 = (kernel[:, None] * kernel[None, :])[None, None]
