@@ -52,12 +52,16 @@ def build_pair(cfg: Config):
                 'box_transform', 'detection_grad', 'enabled'):
         pre.pop(key, None)
     pre.type = 'DetDataPreprocessor'
+    if uniform_cfg.backbone.type == 'LZUBackbone':
+        uniform_cfg.backbone = uniform_cfg.backbone.backbone
     for model_cfg in (zoom_cfg, uniform_cfg):  # no downloads
         model_cfg.backbone.pop('init_cfg', None)
     torch.manual_seed(0)
     zoom = MODELS.build(zoom_cfg)
     uniform = MODELS.build(uniform_cfg)
-    uniform.load_state_dict(zoom.state_dict(), strict=False)
+    # uniform -> zoom: LZUBackbone's load hook maps the plain backbone's
+    # keys (the other way would skip them)
+    zoom.load_state_dict(uniform.state_dict(), strict=False)
     zoomdet_mm.attach(zoom)
     return uniform.eval(), zoom.eval()
 

@@ -9,6 +9,7 @@ import torch
 import torch.nn as nn
 from mmengine.analysis import get_model_complexity_info
 
+from ..engine.box_warp import feature_grids
 from ..models import ZoomDetDataPreprocessor
 
 
@@ -51,8 +52,11 @@ def count_flops(model: nn.Module, batch: dict) -> Dict[str, float]:
     forward = model.forward
     model.forward = partial(forward, data_samples=data['data_samples'])
     try:
-        info = get_model_complexity_info(model, inputs=(data['inputs'],),
-                                         show_table=False, show_arch=False)
+        # the tracer calls model(inputs): LZU's backbone gets its grids here
+        with feature_grids(model, data['inputs'], data['data_samples']):
+            info = get_model_complexity_info(
+                model, inputs=(data['inputs'], ), show_table=False,
+                show_arch=False)
     finally:
         model.forward = forward
     flops = float(info['flops'])
