@@ -48,7 +48,8 @@ def data_info(path: str) -> dict:
 
 
 def test_every_config_is_covered():
-    assert len(CONFIGS) == 18 + 5 + 4  # UAV, COCO, synthetic
+    # UAV (incl. 3 x 2 x 3 of the other generators), COCO, synthetic
+    assert len(CONFIGS) == 18 + 18 + 5 + 8
 
 
 @pytest.mark.parametrize('split', ['train', 'test'])

@@ -1,6 +1,7 @@
 """The two rows of the synthetic drone benchmark differ by the zoom alone."""
 import os.path as osp
 
+import pytest
 from mmengine.config import Config
 
 REPO = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
@@ -116,3 +117,41 @@ def test_hires_reference_is_uniform_on_twice_the_canvas():
                 assert {k: v for k, v in t_u.items() if k != 'backend_args'
                         } == {k: v for k, v in t_h.items()
                               if k != 'backend_args'}
+
+
+GENERATOR_ROWS = {
+    'saliency': 'SaliencyGenerator',
+    'fovea-lkde': 'KDEGenerator',
+    'fovea-kde': 'KDEGenerator',
+    'lzu': 'SaliencyGenerator',
+}
+
+
+@pytest.mark.parametrize('row', sorted(GENERATOR_ROWS))
+def test_generator_rows_are_zoomdet_with_another_generator(row):
+    """The comparison rows change the zoom generator (and LZU the box
+    space and the backbone wrapper), nothing else: the same detector,
+    data, schedule, zoom loss, box transform and evaluation."""
+    zoomdet = load(ZOOMDET)
+    other = load(f'fcos_r18-slim_{row}_512x384_synthetic-drone.py')
+    pre_z = dict(zoomdet['model'].pop('data_preprocessor'))
+    pre_o = dict(other['model'].pop('data_preprocessor'))
+    if row == 'lzu':
+        backbone = other['model'].pop('backbone')
+        assert backbone == dict(type='LZUBackbone',
+                                backbone=zoomdet['model'].pop('backbone'))
+        assert pre_o.pop('box_space') == 'uniform'
+    assert zoomdet['model'] == other['model']
+    assert pre_o.pop('zoom_generator')['type'] == GENERATOR_ROWS[row]
+    assert (pre_o.pop('offset_net'), pre_o.pop('field')) == (None, None)
+    pre_z.pop('offset_net'), pre_z.pop('field')
+    loss_z, loss_o = pre_z.pop('zoom_loss'), pre_o.pop('zoom_loss')
+    if row == 'fovea-kde':  # nothing to learn
+        assert loss_o.pop('loss_weight') == 0.0
+        loss_z.pop('loss_weight')
+    assert loss_z == loss_o
+    assert pre_z == pre_o
+    for key in ('train_dataloader', 'test_dataloader', 'custom_hooks',
+                'optim_wrapper', 'param_scheduler', 'test_evaluator',
+                'train_cfg', 'randomness'):
+        assert zoomdet[key] == other[key], key

@@ -31,7 +31,8 @@ DATASET_OF_FOLDER = {
 }
 UAV_DATASETS = ('visdrone', 'uavdt', 'seadronessee')
 DETECTORS = ('faster-rcnn_r50_fpn', 'retinanet_r50_fpn')
-VARIANTS = ('uniform', 'zoomdet', 'zoomdet-hires')
+VARIANTS = ('uniform', 'zoomdet', 'zoomdet-hires', 'saliency', 'fovea',
+            'lzu')
 UAV_CONFIGS = [
     f'configs/uav/{dataset}/{detector}_{variant}_4xb2-24e_{dataset}.py'
     for dataset in UAV_DATASETS for detector in DETECTORS
@@ -64,10 +65,21 @@ def class_heads(model) -> List:
         model.bbox_head]
 
 
+#: name parts of the configs that zoom (ZoomDet, the control, the other
+#: generators)
+ZOOMING = ('_zoomdet', '_random-warp', '_saliency', '_fovea', '_lzu')
+
+
 def is_zoomdet(path: str) -> bool:
-    """Whether the config zooms: ZoomDet's, or the random-warp control's."""
-    return any(part in osp.basename(path)
-               for part in ('_zoomdet', '_random-warp'))
+    """Whether the config zooms: ZoomDet's, the random-warp control's, or
+    another zoom generator's."""
+    return any(part in osp.basename(path) for part in ZOOMING)
+
+
+def moves_boxes(path: str) -> bool:
+    """Whether its boxes move with the zoom (all zooms but LZU's), so that
+    it reports zoom ratios."""
+    return is_zoomdet(path) and '_lzu' not in osp.basename(path)
 
 
 def test_every_uav_config_exists():
@@ -145,7 +157,7 @@ def test_uav_config_follows_the_paper_setup(path):
         assert [e.ann_file for e in evaluator[:2]] == [
             val.data_root + val.ann_file] * 2
         assert [e.type for e in evaluator[2:]] == (
-            ['ZoomRatioMetric'] if is_zoomdet(path) else [])
+            ['ZoomRatioMetric'] if moves_boxes(path) else [])
     test_cfg = cfg.model.test_cfg
     assert (test_cfg.rcnn if 'rcnn' in test_cfg else test_cfg
             ).max_per_img == 500
@@ -200,11 +212,51 @@ def test_data_root_moves_with_the_documented_overrides(monkeypatch):
 ZOOM_CONFIGS = [c for c in CONFIGS if is_zoomdet(c)]
 #: the real-data ZoomDet configs (not the synthetic benchmark's)
 PAPER_ZOOM_CONFIGS = [c for c in ZOOM_CONFIGS
-                      if not c.startswith('configs/synthetic/')]
+                      if not c.startswith('configs/synthetic/')
+                      and '_zoomdet' in osp.basename(c)]
+#: the real-data configs of the other zoom generators
+GENERATOR_CONFIGS = [c for c in ZOOM_CONFIGS
+                     if not c.startswith('configs/synthetic/')
+                     and '_zoomdet' not in osp.basename(c)]
 
 
-def test_every_real_data_zoomdet_config_is_listed():
+def test_every_real_data_zoom_config_is_listed():
     assert len(PAPER_ZOOM_CONFIGS) == 12 + 3  # UAV 3 x 2 x 2, COCO 3
+    assert len(GENERATOR_CONFIGS) == 3 * 2 * 3  # UAV x detector x generator
+
+
+@pytest.mark.parametrize('path', GENERATOR_CONFIGS)
+def test_generator_config_matches_its_zoomdet_twin(path):
+    """A generator's config is its ZoomDet twin with the zoom generator
+    swapped (and, for LZU, the backbone wrapped): same loss preset, same
+    ImageNet trunk for the learned saliency, same detector."""
+    name = osp.basename(path)
+    kind = next(k for k in ('saliency', 'fovea', 'lzu') if f'_{k}_' in name)
+    twin = load(path.replace(f'_{kind}_', '_zoomdet_'))
+    cfg = load(path)
+    pre, pre_twin = cfg.model.data_preprocessor, twin.model.data_preprocessor
+    assert pre.zoom_loss == pre_twin.zoom_loss
+    generator = pre.zoom_generator
+    assert generator.type == {'saliency': 'SaliencyGenerator',
+                              'fovea': 'KDEGenerator',
+                              'lzu': 'SaliencyGenerator'}[kind]
+    if kind == 'fovea':
+        assert generator.prior == (cfg.train_dataloader.dataset.data_root
+                                   + 'annotations/kde_prior_train.json')
+    else:
+        assert generator.saliency_net.init_cfg == \
+            pre_twin.offset_net.init_cfg
+    assert pre.get('box_space', 'zoomed') == (
+        'uniform' if kind == 'lzu' else 'zoomed')
+    model, model_twin = dict(cfg.model), dict(twin.model)
+    model.pop('data_preprocessor'), model_twin.pop('data_preprocessor')
+    if kind == 'lzu':
+        assert model.pop('backbone') == dict(type='LZUBackbone',
+                                             backbone=model_twin.pop(
+                                                 'backbone'))
+    assert model == model_twin
+    register_all_modules()
+    MODELS.build(without_pretrained(cfg.model.data_preprocessor))
 
 
 @pytest.mark.parametrize('path', PAPER_ZOOM_CONFIGS)

@@ -7,6 +7,12 @@
 # keys of ../README.md.
 _base_ = './uav_data.py'
 data_root = '{{$SEADRONESSEE_ROOT:data/seadronessee/}}'
+# FOVEA's dataset-wide saliency (KDE-SD) of the training boxes, in the
+# pixels of the 800 x 1333 resize, with _base_/fovea.py's KDE settings:
+#   python tools/analysis/kde_prior.py <data_root>annotations/train.json \
+#       <data_root>annotations/kde_prior_train.json --bandwidth 64 \
+#       --amplitude 1 --lattice 31 51 --resize 1333 800
+kde_prior = data_root + 'annotations/kde_prior_train.json'
 train_dataloader = dict(dataset=dict(
     type='SeaDronesSeeDataset', data_root=data_root,
     ann_file='annotations/instances_train.json',
