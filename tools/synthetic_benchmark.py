@@ -20,7 +20,16 @@ Rows (:data:`METHODS`):
   training (boxes moved by the same transform), the identity at test. What
   ZoomDet adds beyond it is the magnification's, not the augmentation's;
 - ``uniform-hires`` (not run by default: 4x the pixels): the uniform
-  detector on a 2x canvas, the reference of what the zoom should recover.
+  detector on a 2x canvas, the reference of what the zoom should recover;
+- the paper's comparison samplers (not run by default:
+  ``--methods`` :data:`GENERATOR_METHODS`), each ZoomDet's config with
+  another zoom generator: ``saliency`` (Recasens et al.: a learned
+  saliency and the Gaussian attraction), ``fovea-lkde`` / ``fovea-kde``
+  (FOVEA: the KDE saliency of the jittered GT in training, of the
+  training set's boxes at test, learned or fixed bandwidth and
+  amplitude), ``lzu`` (LZU: the Saliency zoom, the backbone's features
+  unzoomed, boxes in the uniform space). The KDE prior of the training
+  boxes (``kde_prior_train.json``) is written under ``--out`` first.
 
 After training, every row's cost is measured on its final checkpoint, in
 one run, in alternating order (``cost.json``): FLOPs, and inference
@@ -80,6 +89,8 @@ from zoomdet_mm.visualization.panels import tensor_to_image
 
 ROOT = osp.dirname(osp.dirname(osp.abspath(__file__)))
 CONFIGS = osp.join(ROOT, 'configs', 'synthetic')
+sys.path.insert(0, osp.join(osp.dirname(osp.abspath(__file__)), 'analysis'))
+import kde_prior  # noqa: E402  (tools/analysis/kde_prior.py)
 
 
 @dataclass(frozen=True)
@@ -109,7 +120,13 @@ METHODS: Dict[str, Row] = {
     'zoomdet': Row(_config('zoomdet_512x384')),
     'random-warp': Row(_config('random-warp_512x384')),
     'uniform-hires': Row(_config('uniform_1024x768'), canvas=2.0),
+    'saliency': Row(_config('saliency_512x384')),
+    'fovea-lkde': Row(_config('fovea-lkde_512x384')),
+    'fovea-kde': Row(_config('fovea-kde_512x384')),
+    'lzu': Row(_config('lzu_512x384')),
 }
+#: The paper's comparison samplers, as zoom generators (issue #11).
+GENERATOR_METHODS = ('saliency', 'fovea-lkde', 'fovea-kde', 'lzu')
 #: What ``make benchmark`` runs (``uniform-hires`` costs about as much as
 #: the other rows together: ``--methods uniform-hires`` adds it).
 DEFAULT_METHODS = ('uniform', 'uniform-matched', 'zoomdet', 'random-warp')
@@ -171,6 +188,44 @@ def set_split(cfg: Config, split: str) -> None:
     if not ann.endswith(f'{split}.json'):
         raise ValueError(f'the config scores {ann}, not the {split} split: '
                          'inherit configs/synthetic/_base_/synthetic_drone.py')
+
+
+def split_dataset(cfg: Config, scored: str, split: str) -> dict:
+    """The test dataset config of a benchmark config (scoring ``scored``),
+    reading ``split`` instead (the synthetic layout: ``annotations/
+    <split>.json``, images under ``<split>/``)."""
+    dataset = copy.deepcopy(cfg.test_dataloader.dataset)
+    if split != scored:
+        dataset.ann_file = dataset.ann_file.replace(f'{scored}.json',
+                                                    f'{split}.json')
+        dataset.data_prefix = dict(img=f'{split}/')
+    return dataset
+
+
+def set_kde_prior(cfg: Config, out_dir: str, clock: 'Clock') -> None:
+    """A ``KDEGenerator`` that tests on the dataset prior and names none
+    gets FOVEA's KDE-SD of the training boxes, written once under
+    ``out_dir`` by ``tools/analysis/kde_prior.py`` with its bandwidth,
+    amplitude and lattice (the synthetic source is the full frame: no
+    resize)."""
+    generator = cfg.model.data_preprocessor.get('zoom_generator') or {}
+    if generator.get('type') != 'KDEGenerator' or generator.get(
+            'test_saliency', 'prior') != 'prior' or generator.get('prior'):
+        return
+    bandwidth = float(generator.get('bandwidth', 64.0))
+    amplitude = float(generator.get('amplitude', 1.0))
+    lattice = tuple(generator.get('lattice', (31, 51)))
+    train = cfg.train_dataloader.dataset
+    ann = osp.join(train.data_root, train.ann_file)
+    path = osp.join(out_dir, f'kde_prior_train_bw{bandwidth:g}_a'
+                    f'{amplitude:g}_{lattice[0]}x{lattice[1]}.json')
+    if not osp.isfile(path):
+        clock(f'writing the KDE prior of {ann} to {path}')
+        kde_prior.main([ann, path, '--bandwidth', str(bandwidth),
+                        '--amplitude', str(amplitude), '--lattice',
+                        str(lattice[0]), str(lattice[1]), '--picture',
+                        path[:-5] + '.png'])
+    generator.prior = osp.abspath(path)
 
 
 def set_schedule(cfg: Config, iters: int, seed: int, work_dir: str,
@@ -424,6 +479,7 @@ GOALS = (
     ('AP75 vs uniform', 'uniform', 'AP75', 0.0, True),
     ('AP_m vs uniform', 'uniform', 'AP_m', -2.0, True),
     ('ZR_s', None, 'ZR_s', 1.5, True),
+    *((f'AP_s vs {m}', m, 'AP_s', 2.0, True) for m in GENERATOR_METHODS),
 )
 
 
@@ -551,7 +607,8 @@ def draw_pictures(models: Dict[str, Tuple[torch.nn.Module, object]],
         for name, (s, pixels) in outputs.items():
             if 'zoom_grid' not in s:
                 continue
-            grid: ZoomGrid = s.zoom_grid
+            # LZU: boxes stay uniform; the image's zoom is the feature grid
+            grid: ZoomGrid = s.get('zoom_feature_grid', s.zoom_grid)
             sx, sy = s.metainfo['zoom_source_meta']['scale_factor']
             canvas = tensor_to_image(grid.warp(pixels[None].float().to(
                 grid.grid.device))[0])
@@ -605,6 +662,9 @@ def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
                         help='test images timed per row for ms/image')
     parser.add_argument('--pictures', type=int, default=3,
                         help='frames to draw (0: none)')
+    parser.add_argument('--picture-split', choices=('test', 'val'),
+                        default=None, help='the split whose frames are '
+                        'drawn (default: the scored one)')
     parser.add_argument('--log-interval', type=int, default=50)
     parser.add_argument('--cfg-options', nargs='+', action=DictAction,
                         default={}, help='key=value overrides of every '
@@ -648,10 +708,12 @@ def main(argv: Optional[Sequence[str]] = None,
     def config_of(method: str, seed: int, iters: int) -> Config:
         row = methods[method]
         canvas = tuple(int(round(c * row.canvas)) for c in args.canvas)
-        return load_config(row.config, args.data, canvas,
-                           tuple(args.frame_size), iters, seed,
-                           osp.join(args.out, f'{method}_seed{seed}'),
-                           args.log_interval, args.split, args.cfg_options)
+        cfg = load_config(row.config, args.data, canvas,
+                          tuple(args.frame_size), iters, seed,
+                          osp.join(args.out, f'{method}_seed{seed}'),
+                          args.log_interval, args.split, args.cfg_options)
+        set_kde_prior(cfg, args.out, clock)
+        return cfg
 
     train_step_cost = None
     if any(methods[m].iters == 'matched' for m in args.methods):
@@ -711,13 +773,13 @@ def main(argv: Optional[Sequence[str]] = None,
     results = dict(settings=settings, summary=summary, runs=rows,
                    goals=goals)
     if args.pictures > 0:
-        clock(f'drawing {args.pictures} {args.split} frames')
+        shown = args.picture_split or args.split
+        clock(f'drawing {args.pictures} {shown} frames')
         models = {m: (build_model(c, p).eval(),
-                      DATASETS.build(c.test_dataloader.dataset))
+                      DATASETS.build(split_dataset(c, args.split, shown)))
                   for m, (c, p, _) in final.items()}
         results['pictures'] = draw_pictures(
-            models, osp.join(args.out, 'pictures'), args.pictures,
-            args.split)
+            models, osp.join(args.out, 'pictures'), args.pictures, shown)
     with open(osp.join(args.out, 'results.json'), 'w') as f:
         json.dump(results, f, indent=2)
     with open(osp.join(args.out, 'results.md'), 'w') as f:

@@ -130,7 +130,9 @@ def test_benchmark_rows_compute_matching_and_resuming(benchmark_run):
         assert row['AP']['mean'] == pytest.approx(100 * ap if ap >= 0 else ap)
         assert row['cost']['flops'] > 0 and row['cost']['ms_per_image'] > 0
     goals = [g.split(':')[0] for g in first['goals']]
-    assert goals == [text for text, *_ in bench.GOALS] + [
+    # every goal whose rows ran (not the other generators here)
+    assert goals == [text for text, other, *_ in bench.GOALS
+                     if other is None or other in runs] + [
         'train-step ratio zoomdet / uniform', 'inference ratio zoomdet / '
         'uniform (end to end)']
     table = (out / 'results.md').read_text()
@@ -205,6 +207,6 @@ def test_summary_mean_spread_and_goals(tools):
 def test_extra_row_needs_an_existing_config(tools, tmp_path):
     bench = tools('synthetic_benchmark')
     with pytest.raises(SystemExit, match='NAME=CONFIG'):
-        bench.main(['--method', f'saliency={tmp_path / "missing.py"}'])
+        bench.main(['--method', f'no-such-row={tmp_path / "missing.py"}'])
     with pytest.raises(SystemExit, match='unknown --methods'):
-        bench.main(['--methods', 'saliency'])
+        bench.main(['--methods', 'no-such-row'])
