@@ -28,7 +28,8 @@ Rows (:data:`METHODS`):
   (FOVEA: the KDE saliency of the jittered GT in training, of the
   training set's boxes at test, learned or fixed bandwidth and
   amplitude), ``lzu`` (LZU: the Saliency zoom, the backbone's features
-  unzoomed, boxes in the uniform space). The KDE prior of the training
+  unzoomed, boxes in the uniform space), ``fovea-original`` (FOVEA's LKDE
+  trained as its authors do, in the original space: ``FoveaFCOSHead``). The KDE prior of the training
   boxes (``kde_prior_train.json``) is written under ``--out`` first.
 
 After training, every row's cost is measured on its final checkpoint, in
@@ -124,9 +125,11 @@ METHODS: Dict[str, Row] = {
     'fovea-lkde': Row(_config('fovea-lkde_512x384')),
     'fovea-kde': Row(_config('fovea-kde_512x384')),
     'lzu': Row(_config('lzu_512x384')),
+    'fovea-original': Row(_config('fovea-original_512x384')),
 }
 #: The paper's comparison samplers, as zoom generators (issue #11).
-GENERATOR_METHODS = ('saliency', 'fovea-lkde', 'fovea-kde', 'lzu')
+GENERATOR_METHODS = ('saliency', 'fovea-lkde', 'fovea-kde', 'lzu',
+                     'fovea-original')
 #: What ``make benchmark`` runs (``uniform-hires`` costs about as much as
 #: the other rows together: ``--methods uniform-hires`` adds it).
 DEFAULT_METHODS = ('uniform', 'uniform-matched', 'zoomdet', 'random-warp')

@@ -49,7 +49,7 @@ def data_info(path: str) -> dict:
 
 def test_every_config_is_covered():
     # UAV (incl. 3 x 2 x 3 of the other generators), COCO, synthetic
-    assert len(CONFIGS) == 18 + 18 + 5 + 8
+    assert len(CONFIGS) == 18 + 18 + 5 + 9
 
 
 @pytest.mark.parametrize('split', ['train', 'test'])

@@ -124,6 +124,7 @@ GENERATOR_ROWS = {
     'fovea-lkde': 'KDEGenerator',
     'fovea-kde': 'KDEGenerator',
     'lzu': 'SaliencyGenerator',
+    'fovea-original': 'KDEGenerator',
 }
 
 
@@ -141,12 +142,19 @@ def test_generator_rows_are_zoomdet_with_another_generator(row):
         assert backbone == dict(type='LZUBackbone',
                                 backbone=zoomdet['model'].pop('backbone'))
         assert pre_o.pop('box_space') == 'uniform'
+    if row == 'fovea-original':  # FOVEA's own training: the detection loss
+        head = other['model']['bbox_head']
+        assert head.pop('type') == 'FoveaFCOSHead'
+        zoomdet['model']['bbox_head'].pop('type')
+        assert pre_o.pop('box_space') == 'uniform'
+        assert (pre_o.pop('detection_grad'),
+                pre_z.pop('detection_grad')) == (True, False)
     assert zoomdet['model'] == other['model']
     assert pre_o.pop('zoom_generator')['type'] == GENERATOR_ROWS[row]
     assert (pre_o.pop('offset_net'), pre_o.pop('field')) == (None, None)
     pre_z.pop('offset_net'), pre_z.pop('field')
     loss_z, loss_o = pre_z.pop('zoom_loss'), pre_o.pop('zoom_loss')
-    if row == 'fovea-kde':  # nothing to learn
+    if row in ('fovea-kde', 'fovea-original'):  # no zoom loss term
         assert loss_o.pop('loss_weight') == 0.0
         loss_z.pop('loss_weight')
     assert loss_z == loss_o

@@ -379,8 +379,8 @@ def test_errors_name_the_fix_and_detach_removes_the_pre_hook(tiny_coco,
         torch.testing.assert_close(u, h[1:], rtol=1e-4, atol=1e-5)
 
     # grids of another batch size
-    with pytest.raises(RuntimeError, match='1 zoom grids are bound but the '
-                       'backbone runs on a batch of 2'):
+    with pytest.raises(RuntimeError, match='LZUBackbone: 1 zoom grids are '
+                       'bound but it runs on a batch of 2'):
         model(data['inputs'], data['data_samples'][:1], mode='tensor')
     assert not model.backbone.grids_bound  # unbound although it raised
 

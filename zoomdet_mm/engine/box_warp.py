@@ -19,8 +19,8 @@ from typing import Any, Dict, Iterator, List, Optional, Tuple
 import torch.nn as nn
 from torch.utils.hooks import RemovableHandle
 
-from ..models import LZUBackbone, ZoomDetDataPreprocessor
-from ..models.backbones.lzu import Binding
+from ..models import ZoomDetDataPreprocessor
+from ..models.grid_binding import Binding, GridBindingMixin
 
 _HANDLE = '_zoomdet_box_warp_handle'
 _PRE_HANDLE = '_zoomdet_feature_grid_handle'
@@ -28,9 +28,11 @@ _PRE_HANDLE = '_zoomdet_feature_grid_handle'
 _NO_LZU = (
     "ZoomDetDataPreprocessor(box_space='uniform') (LZU) leaves the boxes in "
     'the uniform canvas while the image is zoomed, so the features must be '
-    'unzoomed, but the detector has no LZUBackbone: wrap the backbone: '
-    "backbone=dict(type='LZUBackbone', backbone=<the backbone's dict>), "
-    "or set box_space='zoomed'.")
+    'unzoomed (or the head map its outputs back), but the detector has no '
+    "LZUBackbone and no FoveaFCOSHead: wrap the backbone: backbone=dict("
+    "type='LZUBackbone', backbone=<the backbone's dict>), or use "
+    "bbox_head=dict(type='FoveaFCOSHead', ...) (FOVEA's original-space "
+    "training), or set box_space='zoomed'.")
 
 
 def zoom_preprocessor(detector: nn.Module
@@ -60,9 +62,11 @@ def _samples(data_samples: Any) -> List[Any]:
     return list(data_samples)
 
 
-def lzu_backbones(detector: nn.Module) -> List[LZUBackbone]:
-    """Every ``LZUBackbone`` inside the detector."""
-    return [m for m in detector.modules() if isinstance(m, LZUBackbone)]
+def lzu_backbones(detector: nn.Module) -> List[GridBindingMixin]:
+    """Every module of the detector that unzooms by the samples' grids:
+    ``LZUBackbone`` s and ``FoveaFCOSHead`` s (``GridBindingMixin``)."""
+    return [m for m in detector.modules()
+            if isinstance(m, GridBindingMixin)]
 
 
 def _uniform_boxes(preprocessor: Optional[ZoomDetDataPreprocessor]) -> bool:

@@ -157,10 +157,12 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
             quarter of a Faster R-CNN R50 training step on CPU).
         box_space: where the detector's boxes live. ``'zoomed'`` (ZoomDet,
             Saliency, FOVEA here): the GT moves onto the canvas and the
-            hook maps predictions back. ``'uniform'`` (LZU): the GT and the
-            predictions stay in the uniform resize's canvas, and the
-            backbone must be an ``LZUBackbone``, which unzooms its features
-            by the inverse grid (each sample's ``zoom_feature_grid``).
+            hook maps predictions back. ``'uniform'`` (LZU, and FOVEA's
+            original-space training): the GT and the predictions stay in
+            the uniform resize's canvas, and the backbone must be an
+            ``LZUBackbone``, which unzooms its features by the inverse
+            grid, or the head a ``FoveaFCOSHead``, which maps its points
+            and boxes back (each sample's ``zoom_feature_grid``).
         enabled: False gives the plain parent preprocessor.
         **kwargs: every argument of ``DetDataPreprocessor``.
     """
@@ -461,7 +463,11 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
                 batch_input_shape=canvas_pad,
                 scale_factor=(1.0, 1.0)))
             if self.box_space == 'uniform':
-                sample.set_metainfo(dict(zoom_feature_grid=kept[i]))
+                # FOVEA's head maps its outputs back through this grid: in
+                # training with detection_grad its loss reaches the zoom
+                # that way too (LZU's unzoom positions carry no gradient)
+                feature = grid if training and self.detection_grad else kept
+                sample.set_metainfo(dict(zoom_feature_grid=feature[i]))
         return canvas
 
     def _zoom_instances(self, grid: ZoomGrid, boxes: ZoomGrid,

@@ -24,12 +24,7 @@ from mmengine.model import BaseModule
 from torch import Tensor
 
 from ...structures import ZoomGrid
-
-#: One bound batch: the tensor the detector was called on (the backbone's
-#: input is that very tensor in mmdet's detectors; None if unknown) and the
-#: grid of each of its images, or ``None`` for "not zoomed: pass the
-#: features through" (a disabled ZoomDetDataPreprocessor).
-Binding = Tuple[Optional[Tensor], Optional[List[ZoomGrid]]]
+from ..grid_binding import GridBindingMixin
 
 NO_GRIDS = (
     'LZUBackbone unzooms its features by each image\'s zoom grid, but no '
@@ -45,7 +40,7 @@ NO_GRIDS = (
 
 
 @MODELS.register_module()
-class LZUBackbone(BaseModule):
+class LZUBackbone(GridBindingMixin, BaseModule):
     """Any backbone, run on the zoomed canvas, its features unzoomed.
 
     Use::
@@ -108,62 +103,12 @@ class LZUBackbone(BaseModule):
         self.backbone = MODELS.build(backbone)
         self.strides: Optional[Tuple[float, ...]] = strides
         self.step = float(step)
-        # the running forward's grids (the hooks), and a caller's held
-        # around calls that bypass them (box_warp.feature_grids)
-        self._bound: Optional[List[Binding]] = None
-        self._held: Optional[List[Binding]] = None
         self.register_load_state_dict_pre_hook(_wrap_plain_keys)
 
-    # ------------------------------------------------------------------
-    # the grids of the running forward (bound by zoomdet_mm.attach's hooks)
-    # ------------------------------------------------------------------
-    def bind_grids(self, bindings: Sequence[Binding]) -> None:
-        """Bind the grids of the detector's coming forward: one
-        ``(inputs, grids)`` per batch it runs on (a multi-branch batch has
-        one per branch), ``grids=None`` to pass features through."""
-        self._bound = list(bindings)
-
-    def unbind_grids(self) -> None:
-        self._bound = None
-
-    def hold_grids(self, bindings: Optional[Sequence[Binding]]) -> None:
-        """Bind grids beyond one forward (``None`` releases them), for
-        calls that bypass the detector's hooks; a hooked forward's own
-        binding takes precedence while it runs."""
-        self._held = None if bindings is None else list(bindings)
-
-    @property
-    def grids_bound(self) -> bool:
-        return self._bound is not None or self._held is not None
-
-    @property
-    def grids_held(self) -> bool:
-        return self._held is not None
-
     def _grids_for(self, x: Tensor) -> Optional[List[ZoomGrid]]:
-        """The bound grids of the batch ``x``: the binding of that very
-        tensor, else the only binding, else the only one of its size."""
-        bound = self._bound if self._bound is not None else self._held
-        if bound is None:
-            raise RuntimeError(NO_GRIDS)
-        found = [g for inputs, g in bound if inputs is x]
-        if not found:
-            found = [g for _, g in bound] if len(bound) == 1 else [
-                g for _, g in bound if g is None or len(g) == x.shape[0]]
-        if len(found) != 1:
-            raise RuntimeError(
-                f'LZUBackbone: {len(bound)} batches (branches) are '
-                f'bound and {len(found)} of them could be this input of '
-                f'{tuple(x.shape)}: the backbone must be called on the '
-                "very tensor the detector received (each branch's inputs)")
-        grids = found[0]
-        if grids is not None and len(grids) != x.shape[0]:
-            raise RuntimeError(
-                f'LZUBackbone: {len(grids)} zoom grids are bound but the '
-                f'backbone runs on a batch of {x.shape[0]}: the data samples '
-                'passed to the detector must be the ones '
-                'ZoomDetDataPreprocessor returned with these inputs')
-        return grids
+        """The bound grids of the batch ``x`` (``GridBindingMixin``)."""
+        return self.bound_grids(x.shape[0], NO_GRIDS, inputs=x,
+                                name='LZUBackbone')
 
     # ------------------------------------------------------------------
     def forward(self, x: Tensor) -> Union[Tuple[Tensor, ...], Tensor]:

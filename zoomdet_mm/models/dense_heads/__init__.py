@@ -1,0 +1,3 @@
+from .fovea_fcos_head import FoveaFCOSHead
+
+__all__ = ['FoveaFCOSHead']
