@@ -1,7 +1,8 @@
 """The zoom generator interface: a registered module that makes the batch's
 ``ZoomGrid`` (ARCHITECTURE.md sec. 5)."""
+import math
 from dataclasses import dataclass
-from typing import List, Optional, Sequence, Tuple
+from typing import Callable, List, Optional, Sequence, Tuple
 
 import torch.nn as nn
 from mmdet.structures import DetDataSample
@@ -60,3 +61,34 @@ class ZoomGenerator(BaseModule):
                 samples: Optional[Sequence[DetDataSample]] = None,
                 training: bool = False) -> ZoomGrid:
         raise NotImplementedError
+
+
+def cells_per_image(run: Callable[[Tensor], Tensor], network: nn.Module,
+                    small: Tensor, small_shapes: Sequence[Shape]
+                    ) -> List[Tensor]:
+    """Each image's ``(C, n_i, m_i)`` output of ``run`` (the generator's
+    network on a small batch) over its own cells.
+
+    An image's output must not depend on what it is batched with. In eval
+    mode each group of same-sized images runs on its own unpadded small
+    input; in train mode the batch runs at once (batch norm needs its
+    statistics) and each image keeps the cells over its own extent. A
+    network without an ``out_stride`` attribute (e.g. a stand-in that
+    returns a fixed field) runs on the batch, its output spanning the
+    padded input: then every image keeps all cells.
+    """
+    stride = getattr(network, 'out_stride', None)
+    if stride is None:
+        return list(run(small))
+    own = [(math.ceil(h / stride), math.ceil(w / stride))
+           for h, w in small_shapes]
+    if network.training:
+        out = run(small)
+        return [out[i, :, :n, :m] for i, (n, m) in enumerate(own)]
+    cells: List[Optional[Tensor]] = [None] * len(small_shapes)
+    for shape in dict.fromkeys(small_shapes):
+        index = [i for i, s in enumerate(small_shapes) if s == shape]
+        out = run(small[index, :, :shape[0], :shape[1]])
+        for k, i in enumerate(index):
+            cells[i] = out[k]
+    return cells

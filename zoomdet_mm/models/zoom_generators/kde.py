@@ -10,7 +10,7 @@ import torch
 import torch.nn as nn
 from mmdet.registry import MODELS
 from mmdet.structures import DetDataSample
-from mmdet.structures.bbox import BaseBoxes
+from mmdet.structures.bbox import get_box_tensor
 from mmengine.logging import print_log
 from torch import Tensor
 
@@ -58,10 +58,6 @@ def load_prior(path: str) -> Tuple[Tuple[int, int], Tensor, dict]:
             f'{tuple(saliency.shape)}; write it again with '
             'tools/analysis/kde_prior.py')
     return (m, n), saliency, data
-
-
-def _box_tensor(boxes) -> Tensor:
-    return boxes.tensor if isinstance(boxes, BaseBoxes) else boxes
 
 
 @MODELS.register_module()
@@ -259,7 +255,7 @@ class KDEGenerator(ZoomGenerator):
                     "test_saliency='prior' / 'uniform'"))
         out = []
         for s in samples:
-            b = _box_tensor(s.gt_instances.bboxes).detach().float()
+            b = get_box_tensor(s.gt_instances.bboxes).detach().float()
             b = b.reshape(-1, 4)
             if training:
                 b = self.jittered(b)

@@ -10,7 +10,7 @@ from mmdet.structures import DetDataSample
 from torch import Tensor
 
 from ...structures import ZoomGrid
-from .base import ZoomGenerator, ZoomLayout
+from .base import ZoomGenerator, ZoomLayout, cells_per_image
 
 
 @MODELS.register_module()
@@ -76,17 +76,7 @@ class OffsetFieldGenerator(ZoomGenerator):
                                                                        int]],
                      training: bool) -> List[Tensor]:
         """Each image's ``(2, n_i, m_i)`` network output over its own cells
-        (``offset_jitter`` added in training).
-
-        An image's field must not depend on what it is batched with. In
-        eval mode each group of same-sized images runs on its own unpadded
-        small input; in train mode the batch runs at once (batch norm needs
-        its statistics) and each image keeps the cells over its own extent.
-        A network without an ``out_stride`` attribute (e.g. a stand-in that
-        returns a fixed field) runs on the batch, its output spanning the
-        padded canvas: then every image keeps all cells.
-        """
-        stride = getattr(self.offset_net, 'out_stride', None)
+        (``offset_jitter`` added in training; ``cells_per_image``)."""
 
         def run(x: Tensor) -> Tensor:
             out = self.offset_net(x)
@@ -96,20 +86,7 @@ class OffsetFieldGenerator(ZoomGenerator):
                     mode='bilinear', align_corners=False)
             return out
 
-        if stride is None:
-            return list(run(small))
-        own = [(math.ceil(h / stride), math.ceil(w / stride))
-               for h, w in small_shapes]
-        if self.offset_net.training:
-            out = run(small)
-            return [out[i, :, :n, :m] for i, (n, m) in enumerate(own)]
-        cells: List[Optional[Tensor]] = [None] * len(small_shapes)
-        for shape in dict.fromkeys(small_shapes):
-            index = [i for i, s in enumerate(small_shapes) if s == shape]
-            out = run(small[index, :, :shape[0], :shape[1]])
-            for k, i in enumerate(index):
-                cells[i] = out[k]
-        return cells
+        return cells_per_image(run, self.offset_net, small, small_shapes)
 
     def make_grid(self, cells: Sequence[Tensor],
                   layout: ZoomLayout) -> ZoomGrid:

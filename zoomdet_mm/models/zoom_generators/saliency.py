@@ -1,7 +1,6 @@
 """The saliency sampler of Recasens et al. (ECCV 2018): a network's
 saliency map, attracted into a grid."""
-import math
-from typing import List, Optional, Sequence, Tuple
+from typing import Optional, Sequence, Tuple
 
 import torch
 import torch.nn as nn
@@ -11,7 +10,7 @@ from mmdet.structures import DetDataSample
 from torch import Tensor
 
 from ...structures import ZoomGrid, attraction
-from .base import ZoomGenerator, ZoomLayout
+from .base import ZoomGenerator, ZoomLayout, cells_per_image
 
 Shape = Tuple[int, int]
 
@@ -107,36 +106,22 @@ class SaliencyGenerator(ZoomGenerator):
                        small_shapes: Sequence[Shape]) -> Tensor:
         """``(B, m, n)`` logits of each image at its own lattice nodes.
 
-        An image's logits must not depend on what it is batched with. In
-        eval mode each group of same-sized images runs on its own unpadded
-        small input; in train mode the batch runs at once (batch norm needs
-        its statistics) and each image keeps the cells over its own extent
-        (``OffsetFieldGenerator.offset_cells`` does the same). A network
-        without ``out_stride`` runs on the batch, its output spanning the
-        padded small input.
+        Each image's network cells come from ``cells_per_image`` (its
+        output does not depend on what it is batched with); they span
+        ``out_stride`` small pixels each, or the padded small input for a
+        network without ``out_stride``.
         """
+        cells = cells_per_image(self._run, self.saliency_net, small,
+                                small_shapes)
         stride = getattr(self.saliency_net, 'out_stride', None)
-        pad = tuple(small.shape[-2:])
         if stride is None:
-            out = self._run(small)
-            return torch.stack([self._at_nodes(out[i], shape, pad)
-                                for i, shape in enumerate(small_shapes)])
-        own = [(math.ceil(h / stride), math.ceil(w / stride))
-               for h, w in small_shapes]
-        cells: List[Optional[Tensor]] = [None] * len(small_shapes)
-        if self.saliency_net.training:
-            out = self._run(small)
-            for i, (n, m) in enumerate(own):
-                cells[i] = out[i, :, :n, :m]
-        else:
-            for shape in dict.fromkeys(small_shapes):
-                index = [i for i, s in enumerate(small_shapes) if s == shape]
-                out = self._run(small[index, :, :shape[0], :shape[1]])
-                for k, i in enumerate(index):
-                    cells[i] = out[k]
+            pad = tuple(small.shape[-2:])
+            return torch.stack([self._at_nodes(c, shape, pad)
+                                for c, shape in zip(cells, small_shapes)])
         return torch.stack([
-            self._at_nodes(c, shape, (n * stride, m * stride))
-            for c, shape, (n, m) in zip(cells, small_shapes, own)])
+            self._at_nodes(c, shape, (c.shape[-2] * stride,
+                                      c.shape[-1] * stride))
+            for c, shape in zip(cells, small_shapes)])
 
     def _run(self, x: Tensor) -> Tensor:
         out = self.saliency_net(x)
