@@ -41,6 +41,12 @@ Rows (:data:`METHODS`):
   backbone's own stride-8 level by one convolution and applied to the
   features of the uniform canvas (``FeatureZoomBackbone``).
 
+Every other row that trains a config of its own has its train step timed
+against ZoomDet's the same way (``compute_match_<row>.json``); the table's
+*train compute* is a row's iterations times its step, as a multiple of
+ZoomDet's. (Each run's own median step, *in-run s/iter*, does not compare
+rows: runs made at different times meet the machine at different speeds.)
+
 After training, every row's cost is measured on its final checkpoint, in
 one run, in alternating order (``cost.json``): FLOPs, and inference
 milliseconds per test image end to end as a user meets them (JPEG decode,
@@ -499,13 +505,37 @@ def cached(path: str, key: str, compute: Callable[[], dict]) -> dict:
     return value
 
 
+def timed_base(methods: Dict[str, Row], method: str) -> str:
+    """The row whose train step stands for ``method``'s: itself, the row
+    it is matched from, or the row whose weights it tests."""
+    row = methods[method]
+    if row.weights_of is not None:
+        return timed_base(methods, row.weights_of)
+    return row.matched_from if row.iters == 'matched' else method
+
+
+def train_compute(methods: Dict[str, Row], method: str,
+                  iters_of: Callable[[str], int],
+                  ratios: Dict[str, dict]) -> float:
+    """``method``'s training compute as a multiple of ZoomDet's: the
+    iterations of the row that trains its weights times that row's train
+    step, over ZoomDet's (``ratios[base]['ratio']``: ZoomDet's step over
+    the base row's, the two timed in alternating order)."""
+    trained = methods[method].weights_of or method
+    base = timed_base(methods, trained)
+    step = 1.0 if base == MATCHED_TO else 1.0 / ratios[base]['ratio']
+    return iters_of(trained) * step / iters_of(MATCHED_TO)
+
+
 # ----------------------------------------------------------------------
 # summary
 # ----------------------------------------------------------------------
 def summarize(rows: Sequence[dict], methods: Sequence[str],
-              cost: Optional[Dict[str, dict]] = None) -> dict:
-    """Per method and column: mean, std (0 for one seed), min, max; and
-    the row's cost where measured."""
+              cost: Optional[Dict[str, dict]] = None,
+              compute: Optional[Dict[str, float]] = None) -> dict:
+    """Per method and column: mean, std (0 for one seed), min, max; the
+    row's cost where measured, and its ``train_compute`` (a multiple of
+    ZoomDet's, :func:`train_compute`) where given."""
     summary = {}
     for method in methods:
         mine = [r for r in rows if r['method'] == method]
@@ -523,6 +553,8 @@ def summarize(rows: Sequence[dict], methods: Sequence[str],
         summary[method]['iters'] = mine[0]['iters']
         if cost and method in cost:
             summary[method]['cost'] = cost[method]
+        if compute and method in compute:
+            summary[method]['train_compute'] = compute[method]
     return summary
 
 
@@ -552,8 +584,13 @@ def goal_check(summary: dict, train_ratio: Optional[float] = None
             summary[other][column]['mean'] if other else 0.0)
         met = value >= bound if at_least else value <= bound
         sign = '+' if other else ''
-        lines.append(f'{text}: {value:{sign}.2f} (goal >= {bound:{sign}.2f})'
-                     f': {"met" if met else "NOT met"}')
+        line = (f'{text}: {value:{sign}.2f} (goal >= {bound:{sign}.2f})'
+                f': {"met" if met else "NOT met"}')
+        if other is not None and 'train_compute' in summary[other]:
+            line += (f' ({other} trained with '
+                     f"{summary[other]['train_compute']:.2f}x ZoomDet's "
+                     'compute)')
+        lines.append(line)
     if train_ratio is not None:
         lines.append(f'train-step ratio zoomdet / uniform: {train_ratio:.3f}'
                      f' (goal <= 1.15): '
@@ -587,15 +624,24 @@ def markdown(summary: dict, rows: Sequence[dict], settings: dict) -> str:
              'Mean ± std over seeds (std 0 for one seed); AP in points. '
              'GFLOPs and ms/image (end to end: decode, pipeline, model, '
              'unwarp; the rows alternating) are measured on the first '
-             "seed's checkpoints.", '',
-             '| method | iters | ' + ' | '.join(names)
+             "seed's checkpoints. *train compute*: the row's iterations "
+             "times its train step, as a multiple of ZoomDet's, the two "
+             'steps timed in alternating order before training. *in-run '
+             "s/iter* is each run's own median step: runs made at "
+             "different times meet the machine at different speeds, so it "
+             'does not compare rows.', '',
+             '| method | iters | train compute | ' + ' | '.join(
+                 c if c != 's/iter' else 'in-run s/iter' for c in names)
              + ' | GFLOPs | ms/image |',
-             '|---' * (len(names) + 4) + '|']
+             '|---' * (len(names) + 5) + '|']
     for method, columns in summary.items():
         cells = [f"{columns[c]['mean']:.2f} ± {columns[c]['std']:.2f}"
                  for c in names]
+        compute = columns.get('train_compute')
         lines.append(f"| {method} | {columns['iters']} | "
-                     + ' | '.join(cells + _cost_cells(columns)) + ' |')
+                     + ('' if compute is None else f'{compute:.2f}x')
+                     + ' | ' + ' | '.join(cells + _cost_cells(columns))
+                     + ' |')
     lines += ['', *[f'- {g}' for g in goal_check(
         summary, (settings.get('train_step') or {}).get('ratio'))], '',
         '## Runs', '', '| method | seed | ' + ' | '.join(names) + ' |',
@@ -771,11 +817,13 @@ def main(argv: Optional[Sequence[str]] = None,
         set_kde_prior(cfg, args.out, clock)
         return cfg
 
-    # the train-step ratio of ZoomDet over each row a matched row trains
-    # as (uniform: compute_match.json, as before)
+    # the train-step ratio of ZoomDet over every row that trains a config
+    # of its own (uniform: compute_match.json): the matched rows'
+    # iterations, and every row's train compute
     ratios: Dict[str, dict] = {}
-    for base in dict.fromkeys(methods[m].matched_from for m in args.methods
-                              if methods[m].iters == 'matched'):
+    for base in dict.fromkeys(timed_base(methods, m) for m in args.methods):
+        if base == MATCHED_TO:
+            continue
         pair = {n: config_of(n, args.seeds[0], args.iters)
                 for n in (base, MATCHED_TO)}
         ratios[base] = cached(
@@ -825,7 +873,9 @@ def main(argv: Optional[Sequence[str]] = None,
             lambda: measure_cost({m: c for m, (c, _, _) in final.items()},
                                  {m: p for m, (_, p, _) in final.items()},
                                  args.timing_images, clock))
-    summary = summarize(rows, args.methods, cost)
+    compute = {m: train_compute(methods, m, iters_of, ratios)
+               for m in args.methods}
+    summary = summarize(rows, args.methods, cost, compute)
     settings = dict(
         split=args.split,
         methods={r['method']: {k: r[k] for k in ('config', 'iters',

@@ -110,6 +110,20 @@ def test_benchmark_rows_compute_matching_and_resuming(benchmark_run):
     assert runs['uniform-matched']['iters'] == max(1, round(3 * ratio))
     assert runs['uniform']['iters'] == runs['zoomdet']['iters'] == 3
     assert runs['random-warp']['iters'] == 3
+    # every row that trains a config of its own has its step timed
+    # against ZoomDet's; its train compute is iterations x step over
+    # ZoomDet's
+    ratios = first['settings']['train_step_ratios']
+    assert set(ratios) == {'uniform', 'random-warp'}
+    assert ratios['uniform'] == timing
+    compute = {m: first['summary'][m]['train_compute'] for m in runs}
+    assert compute['zoomdet'] == 1.0
+    assert compute['uniform'] == pytest.approx(1 / ratio)
+    assert compute['uniform-matched'] == pytest.approx(
+        runs['uniform-matched']['iters'] / 3 / ratio)
+    assert compute['random-warp'] == pytest.approx(
+        ratios['random-warp']['random-warp_s']
+        / ratios['random-warp']['zoomdet_s'])
     # the uniform rows never zoom, and the control warps in training only
     # (at test it is the identity): exactly 1; the learned zoom has moved
     # after its 3 steps
@@ -137,7 +151,8 @@ def test_benchmark_rows_compute_matching_and_resuming(benchmark_run):
         'uniform (end to end)']
     table = (out / 'results.md').read_text()
     for method, run in runs.items():
-        assert f"| {method} | {run['iters']} | " in table, method
+        assert (f"| {method} | {run['iters']} | "
+                f"{compute[method]:.2f}x | ") in table, method
     # the second call trained nothing and measured nothing again
     assert {p: p.stat().st_mtime_ns for p in stamps} == stamps
     assert len(stamps) == 4
@@ -202,6 +217,30 @@ def test_summary_mean_spread_and_goals(tools):
     assert 'ZR_s: 1.60 (goal >= 1.50): met' in goals
     assert goals[-1].startswith('train-step ratio zoomdet / uniform: 1.200')
     assert goals[-1].endswith('NOT met')
+
+
+def test_train_compute_of_matched_and_test_only_rows(tools):
+    bench = tools('synthetic_benchmark')
+    methods = bench.METHODS
+    # ZoomDet's step over each timed row's: saliency's step is 1.25x
+    # ZoomDet's, uniform's 0.8x
+    ratios = {'saliency': dict(ratio=0.8), 'uniform': dict(ratio=1.25),
+              'fovea-lkde': dict(ratio=0.9)}
+    iters = dict(zoomdet=600, saliency=600, uniform=600, **{
+        'saliency-matched': 480, 'uniform-matched': 750, 'fovea-lkde': 600})
+
+    def compute(method):
+        return bench.train_compute(methods, method, iters.__getitem__,
+                                   ratios)
+
+    assert bench.timed_base(methods, 'saliency-matched') == 'saliency'
+    assert bench.timed_base(methods, 'fovea-two-pass') == 'fovea-lkde'
+    assert compute('zoomdet') == 1.0
+    assert compute('saliency') == pytest.approx(1.25)
+    assert compute('saliency-matched') == pytest.approx(1.0)
+    assert compute('uniform-matched') == pytest.approx(1.0)
+    # tested with fovea-lkde's weights: that row's training
+    assert compute('fovea-two-pass') == pytest.approx(1 / 0.9)
 
 
 def test_extra_row_needs_an_existing_config(tools, tmp_path):
