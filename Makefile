@@ -2,7 +2,7 @@
 #   make demo       the main job: uniform vs ZoomDet on synthetic drone
 #                   data, one seed, about 12 minutes on 2 CPU cores
 #   make test       the test suite
-#   make benchmark  the comparison (3 seeds, 4 rows, about 65 minutes)
+#   make benchmark  the comparison (3 seeds, 4 rows, about 75 minutes)
 # Both install the environment on first use; later runs skip the install.
 VENV  ?= .venv
 PY    := $(VENV)/bin/python
