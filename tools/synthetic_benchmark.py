@@ -95,7 +95,8 @@ from mmengine.runner import Runner, load_checkpoint
 
 import zoomdet_mm
 from mmdet.registry import DATASETS, MODELS
-from zoomdet_mm.apis import count_flops, time_round_robin
+from zoomdet_mm.apis import (allocator_settings, count_flops,
+                             time_round_robin)
 from zoomdet_mm.datasets import SyntheticDroneSpec, make_synthetic_drone
 from zoomdet_mm.engine.box_warp import unwrap_detector, zoom_preprocessor
 from zoomdet_mm.models import TwoPassZoomDetector
@@ -889,6 +890,7 @@ def main(argv: Optional[Sequence[str]] = None,
         torch=torch.__version__,
         machine=f'{platform.machine()}, {os.cpu_count()} CPUs, '
         f'{"CUDA" if torch.cuda.is_available() else "no GPU"}',
+        allocator=allocator_settings(),
         command=' '.join([osp.basename(sys.argv[0]), *sys.argv[1:]]))
     goals = goal_check(summary, (train_step_cost or {}).get('ratio'))
     results = dict(settings=settings, summary=summary, runs=rows,

@@ -228,6 +228,9 @@ def test_zoom_cost_side_by_side(zoomdet_files, tmp_path):
     assert rows['zoomdet']['flops'] > rows['uniform']['flops']
     assert 'zoomdet overhead' in stdout and ratios['latency_ratio'] > 0
     assert cv2.imread(out) is not None
+    # what the timings depend on beyond the code: the allocator's settings
+    assert result['allocator'] == zoomdet_mm.apis.allocator_settings()
+    assert 'allocator: ' in stdout
 
 
 def test_zoom_cost_puts_zoomdet_rb_beside_zoomdet(zoomdet_files, tmp_path):

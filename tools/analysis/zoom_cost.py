@@ -40,7 +40,7 @@ from mmdet.structures import DetDataSample
 from mmdet.utils import register_all_modules
 
 import zoomdet_mm
-from zoomdet_mm.apis import count_flops, time_round_robin
+from zoomdet_mm.apis import allocator_settings, count_flops, time_round_robin
 from zoomdet_mm.engine.box_warp import feature_grids
 
 
@@ -246,9 +246,11 @@ def main(argv=None) -> None:
         for name in rows:
             rows[name]['train_step_s'] = train[name]
 
+    allocator = allocator_settings()
     print(f'configs: {args.configs}  canvas: {tuple(args.shape)}  '
           f'threads: {torch.get_num_threads()}  repeat: {args.repeat} / '
-          f'{args.train_repeat} (medians, interleaved)')
+          f'{args.train_repeat} (medians, interleaved)  allocator: '
+          f'{allocator or "glibc defaults"}')
     width = max(10, *(len(n) for n in rows))
     print(f'{"":{width}s} {"params (M)":>11s} {"GFLOPs":>9s} '
           f'{"latency s":>10s} {"overhead s":>10s} {"train s":>9s}')
@@ -286,6 +288,7 @@ def main(argv=None) -> None:
             json.dump(dict(rows=rows, ratios=ratios_by_row[names[0]],
                            ratios_by_row=ratios_by_row,
                            configs=args.configs, names=names,
+                           allocator=allocator,
                            shape=list(args.shape)), f, indent=2)
 
 

@@ -6,6 +6,9 @@ by ``mmdet.apis.init_detector`` or held by ``DetInferencer``::
     result = inference_detector(model, image)   # boxes in image pixels
 """
 from ..engine import attach, detach
-from .cost import count_flops, time_round_robin
+from .cost import allocator_settings, count_flops, time_round_robin
 
-__all__ = ['attach', 'detach', 'count_flops', 'time_round_robin']
+__all__ = [
+    'attach', 'detach', 'allocator_settings', 'count_flops',
+    'time_round_robin'
+]

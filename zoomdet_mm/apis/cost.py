@@ -1,5 +1,6 @@
 """Measuring what a detector costs: FLOPs and interleaved timings."""
 import copy
+import os
 import statistics
 import time
 from functools import partial
@@ -11,6 +12,20 @@ from mmengine.analysis import get_model_complexity_info
 
 from ..engine.box_warp import feature_grids
 from ..models import ZoomDetDataPreprocessor
+
+
+#: The environment that decides how a CPU process allocates memory:
+#: glibc's malloc tunables and a preloaded allocator (jemalloc, tcmalloc).
+#: A large-canvas training step can take twice as long under glibc's
+#: defaults (see the README's analysis tools), so timings record them.
+ALLOCATOR_VARIABLES = ('MALLOC_MMAP_THRESHOLD_', 'MALLOC_TRIM_THRESHOLD_',
+                       'MALLOC_TOP_PAD_', 'MALLOC_ARENA_MAX', 'LD_PRELOAD')
+
+
+def allocator_settings() -> Dict[str, str]:
+    """The :data:`ALLOCATOR_VARIABLES` set in this process's environment
+    (empty: glibc's defaults)."""
+    return {k: os.environ[k] for k in ALLOCATOR_VARIABLES if k in os.environ}
 
 
 def sync(device: str) -> None:
