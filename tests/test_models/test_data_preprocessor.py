@@ -35,10 +35,6 @@ def radial_offsets(strength=0.4, size=(12, 16)) -> torch.Tensor:
     return torch.stack([-px * weight, -py * weight])[None]
 
 
-
-
-
-
 @pytest.mark.parametrize('kind', ['faster_rcnn', 'retinanet'])
 def test_zero_offsets_reproduce_the_plain_detector(kind, tiny_coco,
                                                    tmp_path):

@@ -37,12 +37,6 @@ def rb_cfg(kind, data, work_dir, **preprocessor):
     return cfg
 
 
-
-
-
-
-
-
 def offset_conv(model) -> nn.Conv2d:
     return model.backbone.zoom_generator.offset_net.conv
 

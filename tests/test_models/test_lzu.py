@@ -160,12 +160,6 @@ def lzu_cfg(kind, data, work_dir, **preprocessor):
     return cfg
 
 
-
-
-
-
-
-
 @pytest.mark.parametrize('kind', ['retinanet', 'faster_rcnn'])
 def test_uniform_grid_is_the_plain_detector(kind, tiny_coco, tmp_path):
     """Zero offsets (a fresh OffsetFieldGenerator: uniform grid) and the

@@ -44,7 +44,6 @@ from zoomdet_mm.apis import allocator_settings, count_flops, time_round_robin
 from zoomdet_mm.engine.box_warp import feature_grids
 
 
-
 def uniform_model_cfg(model_cfg):
     """The uniform detector of a zoom config's ``model``: the plain
     preprocessor, the backbone unwrapped."""
