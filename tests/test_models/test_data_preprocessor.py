@@ -6,6 +6,7 @@ import os.path as osp
 import pytest
 import torch
 import torch.nn as nn
+import torch.nn.functional as F
 from zoom_helpers import (boxes_of, build_detector, first_batch,
                           predictions, zoomdet_cfg)
 
@@ -297,6 +298,26 @@ def test_area_offset_input_sees_what_point_sampling_skips(
     torch.testing.assert_close(pre['area'].offset_input(
         flat, [(96, 96)], [(96, 96)], (96, 96)), torch.full(
             (1, 3, 16, 16), 100.0))
+
+
+@pytest.mark.parametrize('source,size', [((96, 72), (16, 12)),
+                                         ((96, 72), (16, 24)),
+                                         ((97, 70), (16, 12))])
+def test_area_downsample_is_the_footprint_mean(source, size):
+    """The area input: each pixel the mean of the source pixels of its
+    footprint (brute force where the reduction is an integer, the adaptive
+    pooling's windows where it is not)."""
+    from zoomdet_mm.models.data_preprocessor import _area_downsample
+    gen = torch.Generator().manual_seed(0)
+    image = torch.rand(1, 3, *source, generator=gen, dtype=torch.float64)
+    out = _area_downsample(image, size)
+    assert out.shape == (1, 3) + size
+    torch.testing.assert_close(out, F.adaptive_avg_pool2d(image, size))
+    (hs, ws), (h, w) = source, size
+    if hs % h == 0 and ws % w == 0:
+        ky, kx = hs // h, ws // w
+        want = image.reshape(1, 3, h, ky, w, kx).mean(dim=(3, 5))
+        torch.testing.assert_close(out, want)
 
 
 def test_bad_offset_input_fails_at_build():

@@ -1,3 +1,5 @@
+import copy
+
 import pytest
 import torch
 
@@ -26,6 +28,40 @@ def test_starts_at_zero_offsets_and_learns():
     assert torch.equal(out, torch.zeros_like(out))
     out.sum().backward()
     assert net.offset_conv.weight.grad.abs().sum() > 0
+
+
+@pytest.mark.parametrize('stride', [8, 2])
+def test_channels_last_computes_the_same_network(stride):
+    """The memory layout is a speed choice only: with the same weights both
+    layouts give the offsets and gradients of a float64 reference, and the
+    output is contiguous."""
+    torch.manual_seed(0)
+    net = build(base_channels=16, out_stride=stride, smoothing=1.0,
+                channels_last=False)
+    torch.nn.init.normal_(net.offset_conv.weight, std=0.1)
+    x = torch.rand(2, 3, 64, 96)
+
+    def run(net, x):
+        net.zero_grad()
+        out = net(x)
+        weights = torch.linspace(-1, 1, out.numel(), dtype=out.dtype)
+        (out * weights.view_as(out)).sum().backward()
+        return out, {k: p.grad.clone() for k, p in net.named_parameters()}
+
+    ref_out, ref_grads = run(copy.deepcopy(net).double(), x.double())
+    for channels_last in (False, True):
+        net.channels_last = channels_last
+        out, grads = run(net, x)
+        assert out.is_contiguous()
+        torch.testing.assert_close(out.double(), ref_out, atol=1e-5,
+                                   rtol=1e-4)
+        for name, grad in grads.items():
+            # float32 sums of many cancelling terms: relative to the
+            # largest entry (a layout error is of the gradient's size)
+            scale = ref_grads[name].abs().max()
+            torch.testing.assert_close(grad.double() / scale,
+                                       ref_grads[name] / scale, atol=1e-3,
+                                       rtol=0)
 
 
 @pytest.mark.parametrize('stride', [4, 2, 1])

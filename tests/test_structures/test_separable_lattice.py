@@ -56,3 +56,25 @@ def test_covered_equals_the_pyramid():
     as_set = [set(zip(o.tolist(), p.tolist())) for o, p in (fast, slow)]
     assert as_set[0] == as_set[1] and len(as_set[0]) > 1000
     assert len(fast[0]) == len(as_set[0])  # no point twice
+
+
+def test_exact_inverse_equals_the_bilinear_one():
+    """The separable grid's exact box transform (one binary search per
+    axis) gives the general Newton inversion's answers: inside, on the
+    half-cell border extension, and the nearest-corner fallback beyond."""
+    grid = separable_grid()
+    gen = torch.Generator().manual_seed(3)
+    points = torch.cat([
+        torch.rand(3000, 2, generator=gen) * torch.tensor([440., 340.]) - 20,
+        grid.corners(0).reshape(-1, 2)[::11],  # the lattice itself
+        torch.tensor([[0., 0.], [400., 300.], [0., 300.], [-3., 150.]])])
+    fast = grid.points_to_zoomed(0, points, mode='exact')
+    corner = grid.nearest_corner(0, points)
+    slow = grid._invert_bilinear(0, points, corner, corner.float())
+    torch.testing.assert_close(fast, slow, atol=1e-4, rtol=0)
+    # beyond the source (a fifth of the random points) the nearest corner
+    # is kept; inside, the inverse is sub-pixel
+    beyond = ((points < 0) | (points > torch.tensor([400., 300.]))).any(1)
+    assert torch.equal(fast[beyond], corner[beyond].float())
+    assert (fast[:3000][~beyond[:3000]] != corner[:3000][
+        ~beyond[:3000]].float()).all()

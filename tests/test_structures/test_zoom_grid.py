@@ -49,6 +49,40 @@ def test_padded_batch_warp_uses_each_valid_region(gen):
         assert (out[i, :, h:, :] == -1).all() and (out[i, :, :, w:] == -1).all()
 
 
+def bilinear_reference(image: torch.Tensor, points: torch.Tensor):
+    """``(C, H, W)`` sampled at ``(..., 2)`` continuous pixel positions,
+    clamped to the outermost pixel centres (the edge pixel beyond them)."""
+    h, w = image.shape[-2:]
+    x = points[..., 0].clamp(0.5, w - 0.5) - 0.5
+    y = points[..., 1].clamp(0.5, h - 0.5) - 0.5
+    x0 = x.floor().long().clamp(max=w - 2)
+    y0 = y.floor().long().clamp(max=h - 2)
+    s, t = x - x0, y - y0
+    return ((1 - s) * (1 - t) * image[:, y0, x0]
+            + s * (1 - t) * image[:, y0, x0 + 1]
+            + (1 - s) * t * image[:, y0 + 1, x0]
+            + s * t * image[:, y0 + 1, x0 + 1])
+
+
+@pytest.mark.parametrize('padded', [False, True])
+def test_warp_beyond_the_source_takes_the_edge_pixel(gen, padded):
+    """Positions past the outermost pixel centres (a zoom pulling in the
+    border) sample the edge pixel of each image's own extent, whether the
+    image fills its tensor (grid_sample's border mode alone) or not."""
+    shapes = [(23, 31), (23, 31)] if not padded else [(23, 31), (17, 20)]
+    images = torch.rand(2, 3, 23, 31, generator=gen, dtype=torch.float64)
+    grid = torch.empty(2, 9, 11, 2, dtype=torch.float64)
+    for i, (h, w) in enumerate(shapes):
+        grid[i, ..., 0] = torch.rand(9, 11, generator=gen,
+                                     dtype=torch.float64) * (w + 16) - 8
+        grid[i, ..., 1] = torch.rand(9, 11, generator=gen,
+                                     dtype=torch.float64) * (h + 16) - 8
+    out = ZoomGrid(grid, shapes, [(9, 11)] * 2).warp(images)
+    for i, (h, w) in enumerate(shapes):
+        ref = bilinear_reference(images[i, :, :h, :w], grid[i])
+        torch.testing.assert_close(out[i], ref, atol=1e-10, rtol=0)
+
+
 def test_uniform_boxes_are_the_scale_map_including_edges(gen):
     src, out = (300, 500), (120, 160)
     sx, sy = out[1] / src[1], out[0] / src[0]

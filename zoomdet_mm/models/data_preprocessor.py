@@ -440,7 +440,7 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
         for i, ((hs, ws), (h, w)) in enumerate(zip(src_shapes, small)):
             # a box filter over each pixel's footprint (exact and aligned
             # with the grid's pixel centres for an integer reduction)
-            out[i, :, :h, :w] = F.adaptive_avg_pool2d(
+            out[i, :, :h, :w] = _area_downsample(
                 inputs[i:i + 1, :, :hs, :ws], (h, w))[0]
         return self.normalize(out, small)
 
@@ -754,6 +754,17 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
                 del sample.zoom_grid
                 if 'zoom_feature_grid' in sample:
                     del sample.zoom_feature_grid
+
+
+def _area_downsample(image: Tensor, size: Shape) -> Tensor:
+    """``(1, C, H, W)`` -> ``(1, C, *size)``, each output pixel the mean of
+    its footprint. An integer reduction on both axes is a plain
+    ``avg_pool2d`` (the same windows as the adaptive pooling, about twice
+    as fast on CPU at 1536 x 1152)."""
+    (hs, ws), (h, w) = image.shape[-2:], size
+    if hs % h == 0 and ws % w == 0:
+        return F.avg_pool2d(image, (hs // h, ws // w))
+    return F.adaptive_avg_pool2d(image, size)
 
 
 def _masks_to_original(grid: ZoomGrid, masks: Tensor, original: Shape,

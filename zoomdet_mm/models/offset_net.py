@@ -49,6 +49,11 @@ class OffsetNet(BaseModule):
         norm_cfg: normalisation of the ResNet and the head.
         out_channels: output channels: 2 for offsets (or axis densities),
             1 for a saliency map (``SaliencyGenerator``: the same trunk).
+        channels_last: run the network on channels-last activations, the
+            memory layout in which oneDNN's CPU convolutions of a narrow
+            network are fastest (``base_channels=16`` at 256 x 192: the
+            forward 1.8x, forward and backward 1.3x faster). The output is
+            contiguous either way.
         smoothing: standard deviation, in output cells, of a Gaussian blur
             of the offsets (0: none). It sets how smooth the field is
             independently of how fine the input is: a field that varies
@@ -74,6 +79,7 @@ class OffsetNet(BaseModule):
                  norm_cfg: dict = dict(type='BN', requires_grad=True),
                  smoothing: float = 0.0,
                  out_channels: int = 2,
+                 channels_last: bool = True,
                  pretrained: Optional[str] = None,
                  init_cfg: Optional[dict] = None) -> None:
         # mmengine's own Pretrained init would load a torchvision file into
@@ -105,6 +111,7 @@ class OffsetNet(BaseModule):
                              f'{smoothing}')
         self.out_stride = out_stride
         self.smoothing = float(smoothing)
+        self.channels_last = channels_last
         self.backbone = ResNet(
             depth=depth,
             in_channels=in_channels,
@@ -204,6 +211,8 @@ class OffsetNet(BaseModule):
     def forward(self, images: Tensor) -> Tensor:
         """``(B, C, H, W)`` -> ``(B, out_channels, ceil(H / s), ceil(W /
         s))`` (offsets), ``s = out_stride``."""
+        if self.channels_last:
+            images = images.contiguous(memory_format=torch.channels_last)
         feats: List[Tensor] = list(self.backbone(images))
         x = feats[1]
         for i, block in enumerate(self.up_blocks):
@@ -217,7 +226,7 @@ class OffsetNet(BaseModule):
         offsets = self.offset_conv(x)
         if self.smoothing > 0:
             offsets = gaussian_blur(offsets, self.smoothing)
-        return offsets
+        return offsets.contiguous()
 
 
 def _head(items: Sequence[str], n: int = 8) -> str:

@@ -436,14 +436,16 @@ class ZoomGrid:
         dtype = torch.promote_types(images.dtype, self.grid.dtype)
         with _no_autocast(images.device):
             grid = self.grid.to(dtype)
-            src = torch.tensor(self.src_shapes, dtype=dtype,
-                               device=grid.device)
-            hi = (src.flip(1) - 0.5)[:, None, None, :]
-            grid = torch.maximum(torch.minimum(grid, hi),
-                                 grid.new_tensor(0.5))
-            norm = torch.stack([pixel_to_normalized(grid[..., 0], pad_w),
-                                pixel_to_normalized(grid[..., 1], pad_h)],
-                               dim=-1)
+            # grid_sample's border mode clamps to the outermost pixel
+            # centres of the whole tensor: an image smaller than its padded
+            # tensor is clamped to its own first
+            if any(s != (pad_h, pad_w) for s in self.src_shapes):
+                src = torch.tensor(self.src_shapes, dtype=dtype,
+                                   device=grid.device)
+                hi = (src.flip(1) - 0.5)[:, None, None, :]
+                grid = torch.maximum(torch.minimum(grid, hi),
+                                     grid.new_tensor(0.5))
+            norm = pixel_to_normalized(grid, grid.new_tensor([pad_w, pad_h]))
             out = F.grid_sample(images.to(dtype), norm, mode=mode,
                                 padding_mode='border', align_corners=False)
         for i, (h, w) in enumerate(self.out_shapes):
@@ -686,7 +688,32 @@ class ZoomGrid:
         nearest = corner.to(self.grid.dtype)
         if mode == 'nearest' or points.shape[0] == 0:
             return nearest
+        if isinstance(self.corner_pyramid(index), SeparableLattice):
+            return self._invert_separable(index, points, nearest)
         return self._invert_bilinear(index, points, corner, nearest)
+
+    def _invert_separable(self, index: int, points: Tensor,
+                          fallback: Tensor) -> Tensor:
+        """``_invert_bilinear`` where column ``j`` maps to ``u = xs[j]`` and
+        row ``i`` to ``v = ys[i]`` (a separable, increasing grid): each
+        axis is then a piecewise-linear map, inverted by one binary search,
+        with the same half-cell extension and fallback at the border."""
+        g = self.points(index).detach().double()
+        q = points.detach().double()
+        out, inside = [], torch.ones_like(q[:, 0], dtype=torch.bool)
+        tol = 1e-6
+        for axis, centres in ((0, g[0, :, 0]), (1, g[:, 0, 1])):
+            n, value = centres.shape[0], q[:, axis].contiguous()
+            left = (torch.searchsorted(centres, value, right=True) - 1).clamp(
+                0, n - 2)
+            lo, hi = centres[left], centres[left + 1]
+            s = (value - lo) / (hi - lo)
+            s_lo = torch.where(left == 0, -0.5, 0.0) - tol
+            s_hi = torch.where(left == n - 2, 1.5, 1.0) + tol
+            inside &= (s >= s_lo) & (s <= s_hi)
+            out.append(left + s + 0.5)
+        exact = torch.stack(out, dim=1).to(fallback.dtype)
+        return torch.where(inside[:, None], exact, fallback)
 
     def _invert_bilinear(self, index: int, points: Tensor, corner: Tensor,
                          fallback: Tensor, iters: int = 12) -> Tensor:
