@@ -276,6 +276,60 @@ def test_normalising_after_the_warp_equals_normalising_before(tiny_coco,
         atol=1e-4, rtol=1e-5)
 
 
+def test_reused_source_memory_leaks_nothing_between_batches(tiny_coco,
+                                                           tmp_path):
+    """The CPU source memory is reused between calls where autograd does
+    not keep it: a batch after a larger one zooms exactly as on a fresh
+    preprocessor, whatever the memory held (the bilinear taps at an image's
+    edge read its padding with weight 0, and 0 x NaN is NaN), and the first
+    batch's outputs are untouched by the second call."""
+    cfg = zoomdet_cfg('retinanet', tiny_coco, str(tmp_path))
+    model = build_detector(cfg).eval()
+    zoomdet_mm.attach(model)
+    pre = model.data_preprocessor
+    # a shift past the right and bottom edges: the canvas takes the edge
+    # pixels there, the taps beyond them have weight 0
+    pre.zoom_generator.offset_net = FixedOffsets(torch.full((1, 2, 12, 16),
+                                                            0.3))
+    fresh = copy.deepcopy(pre)
+    assert fresh._source_workspace is None
+    large = first_batch(cfg, 'test', batch_size=2)
+    small = copy.deepcopy(large)  # its second image padded in the batch
+    small['inputs'][1] = small['inputs'][1][:, :-9, :-13]
+    h, w = small['data_samples'][1].img_shape
+    small['data_samples'][1].set_metainfo(dict(img_shape=(h - 9, w - 13)))
+    with torch.no_grad():
+        first = pre(copy.deepcopy(large), False)['inputs']
+        kept = first.clone()
+        memory = pre._source_workspace.data_ptr()
+        pre._source_workspace.fill_(float('nan'))
+        second = pre(copy.deepcopy(small), False)['inputs']
+        want = fresh(copy.deepcopy(small), False)['inputs']
+    assert pre._source_workspace.data_ptr() == memory
+    assert torch.equal(first, kept)
+    assert torch.equal(second, want) and second.isfinite().all()
+
+
+def test_training_with_detection_grad_keeps_each_source(tiny_coco,
+                                                        tmp_path):
+    """With the detection loss reaching the grid through the warp, the
+    source stays alive in the graph until the backward: two forwards
+    before two backwards must not share its memory."""
+    cfg = zoomdet_cfg('retinanet', tiny_coco, str(tmp_path),
+                      detection_grad=True)
+    model = build_detector(cfg).train()
+    zoomdet_mm.attach(model)
+    losses = []
+    for _ in range(2):
+        data = model.data_preprocessor(first_batch(cfg, 'train'), True)
+        assert data['inputs'].requires_grad
+        losses.append(sum(v for k, v in model(**data, mode='loss').items()
+                          if 'loss' in k and isinstance(v, torch.Tensor)))
+    for loss in losses:
+        loss.backward()
+    assert model.data_preprocessor._source_workspace is None
+
+
 def test_area_offset_input_sees_what_point_sampling_skips(
         tiny_coco, tmp_path):
     """A 2 x 2 px bright object between the sampling points of a 6x

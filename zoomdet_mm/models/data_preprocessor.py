@@ -16,7 +16,6 @@ from mmdet.registry import MODELS
 from mmdet.structures import DetDataSample
 from mmdet.structures.bbox import BaseBoxes
 from mmdet.structures.mask import BitmapMasks, PolygonMasks
-from mmengine.model.utils import stack_batch
 from mmengine.structures import InstanceData
 from torch import Tensor
 
@@ -259,6 +258,8 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
         self._register_load_state_dict_pre_hook(_rename_offset_net)
         # (weak reference to the detector, id of its box-warp forward hook)
         self._hook: Optional[Tuple[weakref.ref, int]] = None
+        # CPU memory for the float source batch, reused (_source_memory)
+        self._source_workspace: Optional[Tensor] = None
 
     # ------------------------------------------------------------------
     # the box-warp hook: installed by zoomdet_mm.attach, checked here
@@ -285,6 +286,7 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
         # attach() (its hook is there, the binding is not).
         state = super().__getstate__()
         state['_hook'] = None
+        state['_source_workspace'] = None
         return state
 
     def __deepcopy__(self, memo: dict) -> 'ZoomDetDataPreprocessor':
@@ -294,9 +296,10 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
         new = self.__class__.__new__(self.__class__)
         memo[id(self)] = new
         for key, value in self.__dict__.items():
-            if key != '_hook':
+            if key not in ('_hook', '_source_workspace'):
                 new.__dict__[key] = copy.deepcopy(value, memo)
         new._hook = None
+        new._source_workspace = None
         if self._hook is not None:
             detector = self._hook[0]()
             if detector is not None:
@@ -344,11 +347,12 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
         sample's ``batch_input_shape`` / ``pad_shape``, boxes as tensors,
         masks and semantic maps padded.
 
-        A list of uint8 images (what mmdet's pipelines pack) is padded and
-        stacked as uint8 and cast to float once, on its device: the parent
-        would cast each full-resolution image, stack the floats and pad the
-        batch again, three passes over four times the bytes. Padding is
-        never sampled (``ZoomGrid.warp`` clamps to each image).
+        A list of uint8 images (what mmdet's pipelines pack) is copied into
+        one float batch, the cast, padding and stacking in one pass on its
+        device: the parent would cast each full-resolution image, stack the
+        floats and pad the batch again, three passes over four times the
+        bytes. Padding is zero and never sampled (``ZoomGrid.warp`` clamps
+        to each image).
         """
         inputs = data['inputs']
         if not (isinstance(inputs, list) and inputs
@@ -359,7 +363,16 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
                 return super().forward(data=data, training=training)
         data = self.cast_data(data)
         inputs, samples = data['inputs'], data['data_samples']
-        batch = stack_batch(inputs, self.pad_size_divisor, 0).float()
+        padded = self._padded((max(t.shape[1] for t in inputs),
+                               max(t.shape[2] for t in inputs)))
+        batch = self._source_memory(
+            (len(inputs), inputs[0].shape[0]) + padded, inputs[0].device,
+            keep=training and self.detection_grad)
+        for out, image in zip(batch, inputs):
+            h, w = image.shape[-2:]
+            out[:, :h, :w].copy_(image)
+            out[:, h:].zero_()
+            out[:, :h, w:].zero_()
         for sample, image in zip(samples, inputs):
             sample.set_metainfo(dict(
                 batch_input_shape=tuple(batch.shape[-2:]),
@@ -371,6 +384,28 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
         if self.pad_seg and training:
             self.pad_gt_sem_seg(samples)
         return {'inputs': batch, 'data_samples': samples}
+
+    def _source_memory(self, shape: Tuple[int, ...], device: torch.device,
+                       keep: bool) -> Tensor:
+        """An uninitialised float32 ``shape`` tensor for the source batch.
+
+        On CPU it is a view of memory this preprocessor keeps from call to
+        call, unless autograd may hold the source until a later backward
+        (``keep``: the warp's gradient w.r.t. the grid reads it). glibc
+        hands a block this large (84 MB for four 1536 x 1152 frames) back
+        to the system when it is freed, and a fresh one costs a page fault
+        per 4 KB on first touch: the cast into new memory took about
+        twice as long as into reused memory here. (CUDA's caching
+        allocator reuses its blocks already.)
+        """
+        device = torch.device(device)
+        if keep or device.type != 'cpu':
+            return torch.empty(shape, device=device)
+        numel = math.prod(shape)
+        if self._source_workspace is None or \
+                self._source_workspace.numel() < numel:
+            self._source_workspace = torch.empty(numel)
+        return self._source_workspace[:numel].view(shape)
 
     @contextmanager
     def _raw_source(self) -> Iterator[None]:
@@ -401,12 +436,13 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
         """``(B, C, H, W)`` resampled raw images -> the channel order and
         normalisation of the parent, with everything outside image ``i``'s
         top-left ``shapes[i]`` set to ``pad_value`` (the parent's padding
-        of a normalised batch)."""
+        of a normalised batch). ``images`` is a fresh resampling and is
+        overwritten (no backward reads a resampling's output)."""
         if self._channel_conversion:
             images = images[:, [2, 1, 0]]
         if not self._enable_normalize:
             return images
-        images = (images - self.mean) / self.std
+        images = images.sub_(self.mean).div_(self.std)
         for i, (h, w) in enumerate(shapes):
             images[i, :, h:, :] = self.pad_value
             images[i, :, :h, w:] = self.pad_value
