@@ -449,3 +449,33 @@ def test_axis_densities_gradcheck_and_bad_input():
     with pytest.raises(ValueError, match='positive'):
         ZoomGrid.from_axis_densities(torch.zeros(1, 4), torch.ones(1, 4),
                                      (48, 64), (12, 16))
+
+
+@pytest.mark.parametrize('channels,rows', [(3, 10), (4, 10), (3, 7)])
+@pytest.mark.parametrize('threads', [2, 3])
+def test_split_grid_sample_is_grid_sample(gen, channels, rows, threads):
+    """One image's sampling split across threads (channel groups, or row
+    chunks sampling the same input) gives grid_sample's values and
+    gradients."""
+    from zoomdet_mm.structures.zoom_grid import _grid_sample
+    image = torch.rand(1, channels, 13, 17, generator=gen,
+                       dtype=torch.float64, requires_grad=True)
+    where = (torch.rand(1, rows, 9, 2, generator=gen, dtype=torch.float64)
+             * 2.4 - 1.2).requires_grad_()
+    kwargs = dict(mode='bilinear', padding_mode='border',
+                  align_corners=False)
+    weights = torch.rand(1, channels, rows, 9, generator=gen,
+                         dtype=torch.float64)
+    saved = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        outs = [fn(image, where, **kwargs)
+                for fn in (F.grid_sample, _grid_sample)]
+        grads = [torch.autograd.grad((out * weights).sum(), (image, where))
+                 for out in outs]
+    finally:
+        torch.set_num_threads(saved)
+    assert outs[1].shape == outs[0].shape
+    torch.testing.assert_close(outs[1], outs[0], atol=1e-12, rtol=0)
+    for got, want in zip(grads[1], grads[0]):
+        torch.testing.assert_close(got, want, atol=1e-12, rtol=1e-12)

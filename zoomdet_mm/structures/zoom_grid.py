@@ -105,6 +105,36 @@ def _no_autocast(device: torch.device):
     return torch.autocast(device_type=device.type, enabled=False)
 
 
+def _grid_sample(inputs: Tensor, where: Tensor, **kwargs) -> Tensor:
+    """``F.grid_sample(inputs, where, **kwargs)``, the same values.
+
+    PyTorch's CPU kernel parallelises over the batch only, so one image
+    (inference) would run on one thread. It is split into a batch of as
+    many parts as there are threads: groups of channels where they divide
+    evenly (views of the input and output, the grid expanded), else
+    chunks of output rows sampling the same, expanded input. About twice
+    as fast on 2 cores.
+    """
+    n, c = inputs.shape[:2]
+    parts, h = torch.get_num_threads(), where.shape[1]
+    if inputs.device.type != 'cpu' or n != 1 or parts < 2:
+        return F.grid_sample(inputs, where, **kwargs)
+    if c % parts == 0:
+        out = F.grid_sample(
+            inputs.reshape(parts, c // parts, *inputs.shape[2:]),
+            where.expand(parts, -1, -1, -1), **kwargs)
+        return out.reshape(1, c, *out.shape[2:])
+    parts = min(parts, h)
+    while parts > 1 and h % parts:
+        parts -= 1
+    if parts < 2:
+        return F.grid_sample(inputs, where, **kwargs)
+    out = F.grid_sample(inputs.expand(parts, -1, -1, -1),
+                        where.reshape(parts, h // parts, *where.shape[2:]),
+                        **kwargs)
+    return out.transpose(0, 1).reshape(1, c, h, out.shape[-1])
+
+
 class ZoomGrid:
     """The output-pixel -> source-position map of a batch of images.
 
@@ -446,7 +476,7 @@ class ZoomGrid:
                 grid = torch.maximum(torch.minimum(grid, hi),
                                      grid.new_tensor(0.5))
             norm = pixel_to_normalized(grid, grid.new_tensor([pad_w, pad_h]))
-            out = F.grid_sample(images.to(dtype), norm, mode=mode,
+            out = _grid_sample(images.to(dtype), norm, mode=mode,
                                 padding_mode='border', align_corners=False)
         for i, (h, w) in enumerate(self.out_shapes):
             out[i, :, h:, :] = padding_value
@@ -557,9 +587,9 @@ class ZoomGrid:
             where = torch.stack(
                 [pixel_to_normalized(uniform[:, 0], stride * wf),
                  pixel_to_normalized(uniform[:, 1], stride * hf)], dim=-1)
-        return F.grid_sample(features, where.to(features.dtype),
-                             mode='bilinear', padding_mode='border',
-                             align_corners=False)
+        return _grid_sample(features, where.to(features.dtype),
+                            mode='bilinear', padding_mode='border',
+                            align_corners=False)
 
     def unzoom_features(self, features: Tensor, stride: float,
                         step: float = 8.0) -> Tensor:
@@ -606,8 +636,8 @@ class ZoomGrid:
             where = torch.stack(
                 [pixel_to_normalized(zoomed[:, 0], stride * wf),
                  pixel_to_normalized(zoomed[:, 1], stride * hf)], dim=-1)
-        return F.grid_sample(features, where.to(features), mode='bilinear',
-                             padding_mode='border', align_corners=False)
+        return _grid_sample(features, where.to(features), mode='bilinear',
+                            padding_mode='border', align_corners=False)
 
     def _uniform_inverse(self, step: float, extent: Tuple[float, float]
                          ) -> Tensor:
