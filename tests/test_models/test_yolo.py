@@ -359,6 +359,95 @@ def test_unseen_boxes_leave_the_targets_and_are_counted():
     torch.testing.assert_close(kept[2:, 2:], want)
 
 
+# ----------------------------------------------------------------------
+# ZoomDet-rb (FeatureZoomBackbone) on mmyolo's dict
+# ----------------------------------------------------------------------
+def tiny_rb_model(cfg: Config, num_classes: int = 3) -> ConfigDict:
+    """The tiny YOLOv8 with ZoomDet-rb: the image resized uniformly, and its
+    CSPDarknet wrapped in FeatureZoomBackbone reading the offsets off its
+    stride-8 level (32 channels at 1/8 width)."""
+    model = tiny_model(cfg, num_classes, zoom=True)
+    model.data_preprocessor.update(zoom_on='features', offset_net=None)
+    inner = dict(model.backbone, type='mmyolo.' + model.backbone.type)
+    model.backbone = dict(type='mmdet.FeatureZoomBackbone', in_channels=32,
+                          offset_level=0, backbone=inner)
+    return model
+
+
+def rb_and_plain(cfg: Config):
+    plain = build(tiny_model(cfg, 3, zoom=False))
+    rb = build(tiny_rb_model(cfg))
+    missing, unexpected = rb.load_state_dict(plain.state_dict(),
+                                             strict=False)
+    assert not unexpected and all(
+        k.startswith('backbone.zoom_generator.') for k in missing)
+    zoomdet_mm.attach(rb)
+    return plain, rb
+
+
+def test_zoomdet_rb_at_zero_offsets_trains_like_the_plain_yolov8(
+        zoom_cfg, tiny_coco):
+    """ZoomDet-rb on the collated dict: the GT the head gets and every
+    loss and detector gradient are the plain YOLOv8's; the zoom loss comes
+    back through the dict's img_metas and reaches the offset convolution."""
+    batch = first_batch(zoom_cfg, tiny_coco, 'train')
+    plain, rb = rb_and_plain(zoom_cfg)
+    plain.train(), rb.train()
+    want, want_grads, want_data = losses_and_grads(plain, batch)
+    got, got_grads, got_data = losses_and_grads(rb, batch)
+    torch.testing.assert_close(got_data['data_samples']['bboxes_labels'],
+                               want_data['data_samples']['bboxes_labels'],
+                               rtol=0, atol=1e-4)
+    assert set(got) == set(want) | {'loss_zoom', 'zoom_ratio',
+                                     'zoom_unseen_boxes'}
+    for key in want:
+        torch.testing.assert_close(got[key], want[key], rtol=1e-5, atol=1e-7)
+    assert got['zoom_ratio'].item() == pytest.approx(1.0, abs=1e-4)
+    renamed = {k.replace('backbone.backbone.', 'backbone.'): v
+               for k, v in got_grads.items()
+               if not k.startswith('backbone.zoom_generator.')}
+    assert renamed.keys() == want_grads.keys()
+    for name in want_grads:
+        torch.testing.assert_close(renamed[name], want_grads[name],
+                                   rtol=1e-4, atol=1e-6, msg=name)
+    conv = rb.backbone.zoom_generator.offset_net.conv
+    assert conv.weight.grad is not None and conv.weight.grad.abs().sum() > 0
+
+
+def test_zoomdet_rb_moves_the_dicts_gt_with_its_grid(zoom_cfg, tiny_coco):
+    """A constant shift from the offset convolution: the bboxes_labels the
+    head reads are the source GT moved by each image's grid (the same dict,
+    updated in place after the backbone made the grid)."""
+    batch = first_batch(zoom_cfg, tiny_coco, 'train')
+    _, rb = rb_and_plain(zoom_cfg)
+    rb.train()
+    with torch.no_grad():
+        rb.backbone.zoom_generator.offset_net.conv.bias[0] = 0.05
+    data = rb.data_preprocessor(copy.deepcopy(batch), True)
+    source = data['data_samples']['bboxes_labels'].clone()
+    rb(**data, mode='loss')
+    moved = data['data_samples']['bboxes_labels']
+    metas = data['data_samples']['img_metas']
+    assert [m['zoom_unseen'] for m in metas] == [0] * len(metas)
+    assert torch.equal(moved[:, :2], source[:, :2])
+    assert not torch.allclose(moved[:, 2:], source[:, 2:], atol=1.0)
+    for i, meta in enumerate(metas):
+        rows = source[:, 0] == i
+        want = meta['zoom_grid'].to_zoomed([source[rows, 2:]],
+                                           mode='exact')[0]
+        torch.testing.assert_close(moved[rows, 2:], want.to(moved))
+
+
+def test_zoomdet_rb_refuses_mmyolo_batch_augments():
+    with pytest.raises(ValueError, match='batch_augments=None'):
+        MODELS.build(dict(
+            type='mmdet.ZoomDetYOLOv5DataPreprocessor', zoom_on='features',
+            batch_augments=[dict(type='YOLOXBatchSyncRandomResize',
+                                 random_size_range=(64, 96),
+                                 size_divisor=32, interval=1)],
+            **YOLO_NORM))
+
+
 def test_masks_in_the_dict_are_refused_while_zooming():
     pre = MODELS.build(dict(type='mmdet.ZoomDetYOLOv5DataPreprocessor',
                             **YOLO_NORM)).eval()

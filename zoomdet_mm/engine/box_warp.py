@@ -141,17 +141,14 @@ def _bindings(detector: nn.Module, inputs: Any, data_samples: Any,
             'call model(inputs, data_samples, mode=...), or run the call '
             'inside zoomdet_mm.engine.box_warp.feature_grids(model, inputs, '
             'data_samples)')
-    if isinstance(data_samples, dict):
-        branches = list(data_samples.items())
-    else:
-        branches = [(None, data_samples)]
     bindings = []
-    for name, samples in branches:
+    for name, samples in preprocessor.batch_branches(data_samples):
         x = inputs.get(name) if isinstance(inputs, dict) else inputs
         if _zooms_features(preprocessor):
             bindings.append((x, preprocessor.feature_zoom_request(
-                list(samples), training)))
+                samples, training)))
             continue
+        samples = preprocessor.batch_samples(samples)
         missing = [i for i, s in enumerate(samples)
                    if 'zoom_feature_grid' not in s]
         if missing:

@@ -704,6 +704,15 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
     # ------------------------------------------------------------------
     # called by the BoxWarpHook on the detector's outputs
     # ------------------------------------------------------------------
+    def batch_branches(self, data_samples: Any) -> List[Tuple[Any, Any]]:
+        """The batches in the data samples a detector was called with, as
+        ``(branch name, that batch's samples)``: mmdet's multi-branch dict
+        has one per branch, a list is one batch (``None``). A subclass with
+        another batch format (mmyolo's collated dict) keeps it whole."""
+        if isinstance(data_samples, dict):
+            return list(data_samples.items())
+        return [(None, list(data_samples))]
+
     def batch_samples(self, data_samples: Any) -> List[DetDataSample]:
         """The per-image samples of the data samples a detector was called
         with: a list, or mmdet's multi-branch dict of lists (every branch

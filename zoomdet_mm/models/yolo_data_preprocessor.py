@@ -34,6 +34,10 @@ with mmyolo's formats around it:
   removes it after mapping the boxes back to the source (and computes the
   GT zoom ratios at the letterboxed position).
 - a list of samples in training (``pseudo_collate``): the parent's path.
+- ZoomDet-rb (``zoom_on='features'``): the dict leaves with the GT still in
+  source pixels; the ``FeatureZoomBackbone``'s request unpacks it, and
+  placing the grid moves the GT and packs ``bboxes_labels`` and
+  ``img_metas`` back into the same dict before the head reads it.
 
 Registered in mmdet's ``MODELS``; mmyolo's registries are children of
 mmengine's root, beside (not under) mmdet's, so a config with mmyolo's
@@ -46,7 +50,8 @@ Needs mmyolo (``pip install -e .[yolo]``) only to be built; importing this
 module does not import it.
 """
 from contextlib import contextmanager
-from typing import Any, Iterator, List, Optional, Sequence
+from dataclasses import replace
+from typing import Any, Iterator, List, Optional, Sequence, Tuple
 
 import torch
 from mmdet.registry import MODELS
@@ -56,7 +61,9 @@ from mmengine.registry import DefaultScope
 from mmengine.structures import InstanceData
 from torch import Tensor
 
+from ..structures import ZoomGrid
 from .data_preprocessor import ZoomDetDataPreprocessor
+from .grid_binding import FeatureZoomRequest
 
 _NO_MMYOLO = (
     '{what} is a component for mmyolo detectors, but mmyolo is not '
@@ -105,6 +112,13 @@ class ZoomDetYOLOv5DataPreprocessor(ZoomDetDataPreprocessor):
         with DefaultScope.overwrite_default_scope('mmdet'):
             super().__init__(non_blocking=non_blocking,
                              batch_augments=batch_augments, **kwargs)
+        if self.zoom_on == 'features' and self.enabled and batch_augments:
+            raise ValueError(
+                f"{type(self).__name__}(zoom_on='features') (ZoomDet-rb): "
+                'the backbone makes the grid of the canvas it receives, so '
+                'batch_augments that resize or pad the batch after this '
+                'preprocessor would put the GT and the grid out of step: '
+                'set batch_augments=None')
 
     def forward(self, data: dict, training: bool = False) -> dict:
         samples = data.get('data_samples')
@@ -156,6 +170,36 @@ class ZoomDetYOLOv5DataPreprocessor(ZoomDetDataPreprocessor):
             yield
         finally:
             self.batch_augments = saved
+
+    def batch_branches(self, data_samples: Any) -> List[Tuple[Any, Any]]:
+        """mmyolo's dict is one batch, kept whole."""
+        if is_yolo_batch(data_samples):
+            return [(None, data_samples)]
+        return super().batch_branches(data_samples)
+
+    def feature_zoom_request(self, samples: Any,
+                             training: bool) -> FeatureZoomRequest:
+        """ZoomDet-rb on mmyolo's dict: the request of its unpacked samples
+        (GT in source pixels, from ``bboxes_labels``), whose ``place`` also
+        packs the zoomed GT and the samples' metainfo back into the dict
+        (in place: the head reads that dict after the backbone)."""
+        if not is_yolo_batch(samples):
+            return super().feature_zoom_request(samples, training)
+        labels = samples['bboxes_labels']
+        unpacked = []
+        for i, meta in enumerate(samples.get('img_metas', [])):
+            rows = labels[labels[:, 0] == i]
+            sample = DetDataSample(metainfo=dict(meta))
+            sample.gt_instances = InstanceData(bboxes=rows[:, 2:],
+                                               labels=rows[:, 1].long())
+            unpacked.append(sample)
+        request = super().feature_zoom_request(unpacked, training)
+
+        def place(grid: ZoomGrid) -> None:
+            request.place(grid)
+            samples.update(_pack(unpacked, labels))
+
+        return replace(request, place=place)
 
     def batch_samples(self, data_samples: Any) -> List[DetDataSample]:
         """mmyolo's dict: one sample per ``img_metas`` entry, holding that

@@ -733,6 +733,7 @@ class ZoomGrid:
         out, inside = [], torch.ones_like(q[:, 0], dtype=torch.bool)
         tol = 1e-6
         for axis, centres in ((0, g[0, :, 0]), (1, g[:, 0, 1])):
+            centres = centres.contiguous()
             n, value = centres.shape[0], q[:, axis].contiguous()
             left = (torch.searchsorted(centres, value, right=True) - 1).clamp(
                 0, n - 2)

@@ -25,6 +25,7 @@ from typing import Optional, Sequence, Tuple, Union
 import torch.nn as nn
 from mmdet.registry import MODELS
 from mmengine.model import BaseModule
+from mmengine.registry import DefaultScope
 from torch import Tensor
 
 from ..data_preprocessor import zoom_random_stream
@@ -170,7 +171,10 @@ class FeatureZoomBackbone(GridBindingMixin, BaseModule):
                 raise ValueError('FeatureZoomBackbone strides must be '
                                  f'positive, got {strides}')
         self.backbone = MODELS.build(backbone)
-        with zoom_random_stream():
+        # the offset head is mmdet's, whatever the caller's scope (mmyolo's
+        # does not search mmdet's registry)
+        with zoom_random_stream(), \
+                DefaultScope.overwrite_default_scope('mmdet'):
             self.zoom_generator = OffsetFieldGenerator(
                 offset_net=dict(type='FeatureOffsets',
                                 in_channels=in_channels,
