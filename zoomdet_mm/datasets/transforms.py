@@ -53,7 +53,13 @@ class ZoomResize(Resize):
         height, width = results['img'].shape[:2]
         source, canvas = self.source_and_canvas(width, height)
         results['scale'] = source
-        self._resize_img(results)
+        if source == (width, height):
+            # the frame is the source: no resampling and no 9x copy
+            results.update(img_shape=(height, width),
+                           scale_factor=(1.0, 1.0),
+                           keep_ratio=self.keep_ratio)
+        else:
+            self._resize_img(results)
         self._resize_bboxes(results)
         self._resize_masks(results)
         self._resize_seg(results)
