@@ -351,8 +351,9 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
         one float batch, the cast, padding and stacking in one pass on its
         device: the parent would cast each full-resolution image, stack the
         floats and pad the batch again, three passes over four times the
-        bytes. Padding is zero and never sampled (``ZoomGrid.warp`` clamps
-        to each image).
+        bytes. Padding is never sampled (``ZoomGrid.warp`` clamps to each
+        image) but is zeroed: the bilinear taps at an image's edge read it
+        with weight 0, and the memory may be reused.
         """
         inputs = data['inputs']
         if not (isinstance(inputs, list) and inputs

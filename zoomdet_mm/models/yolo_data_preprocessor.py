@@ -143,7 +143,9 @@ class ZoomDetYOLOv5DataPreprocessor(ZoomDetDataPreprocessor):
                 'bboxes_labels must be (N, 6) [batch_idx, label, x1, y1, '
                 f'x2, y2] (horizontal boxes), got {tuple(labels.shape)}')
         inputs = data['inputs']
-        unpacked = dict(data, data_samples=_unpack(inputs, labels))
+        unpacked = dict(data, data_samples=_unpack(
+            [dict(img_shape=tuple(image.shape[-2:])) for image in inputs],
+            labels))
         with self._batch_augments_held():
             out = super().forward(data=unpacked, training=True)
         inputs, packed = out['inputs'], _pack(out['data_samples'], labels)
@@ -186,13 +188,7 @@ class ZoomDetYOLOv5DataPreprocessor(ZoomDetDataPreprocessor):
         if not is_yolo_batch(samples):
             return super().feature_zoom_request(samples, training)
         labels = samples['bboxes_labels']
-        unpacked = []
-        for i, meta in enumerate(samples.get('img_metas', [])):
-            rows = labels[labels[:, 0] == i]
-            sample = DetDataSample(metainfo=dict(meta))
-            sample.gt_instances = InstanceData(bboxes=rows[:, 2:],
-                                               labels=rows[:, 1].long())
-            unpacked.append(sample)
+        unpacked = _unpack(samples.get('img_metas', []), labels)
         request = super().feature_zoom_request(unpacked, training)
 
         def place(grid: ZoomGrid) -> None:
@@ -251,15 +247,14 @@ class ZoomDetYOLOv5DataPreprocessor(ZoomDetDataPreprocessor):
                     pred.bboxes, BaseBoxes) else moved
 
 
-def _unpack(inputs: Any, labels: Tensor) -> List[DetDataSample]:
-    """mmyolo's ``bboxes_labels`` -> one ``DetDataSample`` per image of
-    ``inputs`` (a stacked batch, or a list of images), ``img_shape`` its
-    whole (collated) image."""
+def _unpack(metas: Sequence[dict], labels: Tensor) -> List[DetDataSample]:
+    """mmyolo's ``bboxes_labels`` -> one ``DetDataSample`` per image, with
+    the metainfo ``metas[i]`` (copied) and the GT rows of batch index
+    ``i``."""
     out = []
-    for i, image in enumerate(inputs):
+    for i, meta in enumerate(metas):
         rows = labels[labels[:, 0] == i]
-        sample = DetDataSample(
-            metainfo=dict(img_shape=tuple(image.shape[-2:])))
+        sample = DetDataSample(metainfo=dict(meta))
         sample.gt_instances = InstanceData(bboxes=rows[:, 2:],
                                            labels=rows[:, 1].long())
         out.append(sample)

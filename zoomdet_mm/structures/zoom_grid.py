@@ -728,12 +728,12 @@ class ZoomGrid:
         row ``i`` to ``v = ys[i]`` (a separable, increasing grid): each
         axis is then a piecewise-linear map, inverted by one binary search,
         with the same half-cell extension and fallback at the border."""
-        g = self.points(index).detach().double()
+        g = self.points(index).detach()
         q = points.detach().double()
         out, inside = [], torch.ones_like(q[:, 0], dtype=torch.bool)
         tol = 1e-6
         for axis, centres in ((0, g[0, :, 0]), (1, g[:, 0, 1])):
-            centres = centres.contiguous()
+            centres = centres.double().contiguous()
             n, value = centres.shape[0], q[:, axis].contiguous()
             left = (torch.searchsorted(centres, value, right=True) - 1).clamp(
                 0, n - 2)
