@@ -14,8 +14,8 @@ backbone and the resampling of its levels is added. Timing interleaves
 the models and reports medians, alternating the order, so slow drifts of
 the machine hit all of them. The overhead is also timed on its own, many
 times (less noisy than two end-to-end latencies): the preprocessing, and
-for a wrapped backbone (ZoomDet-rb, LZU) the wrapper minus its inner
-backbone on the same batch.
+for a wrapped backbone (ZoomDet-rb, LZU) the wrapper on the same batch
+with its inner backbone's features cached.
 
 Example (Faster R-CNN R50-FPN at 800 x 1333, ZoomDet and ZoomDet-rb)::
 
@@ -164,30 +164,34 @@ def wraps_backbone(model) -> bool:
 def overhead_fns(name: str, model, batch: dict) -> Dict[str, Callable]:
     """The parts of a test forward that a zoom changes, to time alone:
     ``<name>/pre``, the preprocessing; for a wrapped backbone (ZoomDet-rb,
-    LZU) also ``<name>/wrapped`` and ``<name>/inner``, the wrapper and its
-    inner backbone on the same preprocessed batch, whose difference is the
-    wrapper's own work (the backbone itself, a second or two of noise,
-    cancels out)."""
+    LZU) also ``<name>/wrapped``, the wrapper on the same preprocessed
+    batch with its inner backbone answering from a cache of its features:
+    the wrapper's own work alone (the difference of the wrapper's and the
+    backbone's timings would carry a second or two of noise each)."""
     fns = {f'{name}/pre': lambda: model.data_preprocessor(
         copy.deepcopy(batch), False)}
     if wraps_backbone(model):
         data = model.data_preprocessor(copy.deepcopy(batch), False)
+        inner = model.backbone.backbone
+        with torch.no_grad():
+            feats = inner(data['inputs'])
 
         def wrapped() -> None:
-            with feature_grids(model, data['inputs'],
-                               copy.deepcopy(data['data_samples'])):
-                model.backbone(data['inputs'])
+            inner.forward = lambda *args, **kwargs: feats
+            try:
+                with feature_grids(model, data['inputs'],
+                                   copy.deepcopy(data['data_samples'])):
+                    model.backbone(data['inputs'])
+            finally:
+                del inner.forward
 
         fns[f'{name}/wrapped'] = wrapped
-        fns[f'{name}/inner'] = lambda: model.backbone.backbone(
-            data['inputs'])
     return fns
 
 
 def overhead_seconds(times: Dict[str, float], name: str) -> float:
     """A row's timed overhead from ``overhead_fns``' medians."""
-    return times[f'{name}/pre'] + times.get(f'{name}/wrapped', 0.0) - \
-        times.get(f'{name}/inner', 0.0)
+    return times[f'{name}/pre'] + times.get(f'{name}/wrapped', 0.0)
 
 
 def main(argv=None) -> None:
