@@ -374,6 +374,69 @@ def test_area_downsample_is_the_footprint_mean(source, size):
         torch.testing.assert_close(out, want)
 
 
+@pytest.mark.parametrize('source,size', [((96, 72), (16, 12)),
+                                         ((96, 72), (16, 24)),
+                                         ((97, 70), (16, 12))])
+@pytest.mark.parametrize('padded', [False, True])
+def test_footprint_range_is_max_minus_min(source, size, padded):
+    """The range channel of ``'area_range'``: per channel, max - min over
+    the area input's footprints (brute force where the reduction is an
+    integer, the adaptive pooling's windows where it is not), also on the
+    valid part of a padded batch (a strided view)."""
+    from zoomdet_mm.models.data_preprocessor import _footprint_range
+    gen = torch.Generator().manual_seed(0)
+    batch = torch.rand(1, 3, source[0] + 5 * padded, source[1] + 7 * padded,
+                       generator=gen, dtype=torch.float64)
+    image = batch[..., :source[0], :source[1]]
+    out = _footprint_range(image, size)
+    assert out.shape == (1, 3) + size
+    torch.testing.assert_close(out, F.adaptive_max_pool2d(image, size)
+                               + F.adaptive_max_pool2d(-image, size))
+    (hs, ws), (h, w) = source, size
+    if hs % h == 0 and ws % w == 0:
+        blocks = image.reshape(1, 3, h, hs // h, w, ws // w)
+        want = blocks.amax(dim=(3, 5)) - blocks.amin(dim=(3, 5))
+        torch.testing.assert_close(out, want)
+
+
+def test_area_range_input_keeps_a_small_objects_contrast():
+    """``'area_range'``: the normalised footprint mean (the channel order
+    converted), then each footprint's range over std, 0 in the padding: a
+    2 x 2 px object in a 6 x 6 footprint reads 4/36 of its contrast in the
+    mean and all of it in the range; a flat image has zero range."""
+    import zoomdet_mm.models  # noqa: F401
+    mean, std = [10.0, 20.0, 30.0], [2.0, 4.0, 5.0]
+    pre = {mode: MODELS.build(dict(
+        type='ZoomDetDataPreprocessor', downsample=6.0, offset_input=mode,
+        mean=mean, std=std, bgr_to_rgb=True,
+        offset_net=dict(type='OffsetNet', base_channels=8,
+                        in_channels=6 if mode == 'area_range' else 3)))
+        for mode in ('area', 'area_range')}
+    source = torch.zeros(1, 3, 96, 96)
+    source[:, 0, 6:8, 6:8] = 180.0  # only the first (B) channel
+    small = {mode: p.offset_input(source, [(90, 84)], [(90, 84)], (96, 96))
+             for mode, p in pre.items()}
+    assert small['area_range'].shape == (1, 6, 16, 16)
+    torch.testing.assert_close(small['area_range'][:, :3], small['area'])
+    want = torch.zeros(1, 3, 16, 16)
+    want[:, 2, 1, 1] = 180.0 / std[2]  # B -> the third channel in RGB
+    torch.testing.assert_close(small['area_range'][:, 3:], want)
+    assert small['area'][0, 2, 1, 1] == pytest.approx(
+        (180.0 * 4 / 36 - mean[2]) / std[2])
+    flat = torch.full((1, 3, 96, 96), 100.0)
+    spread = pre['area_range'].offset_input(
+        flat, [(96, 96)], [(96, 96)], (96, 96))[:, 3:]
+    assert spread.abs().max() == 0
+
+
+def test_area_range_needs_a_six_channel_network():
+    import zoomdet_mm.models  # noqa: F401
+    with pytest.raises(ValueError, match='in_channels=6'):
+        MODELS.build(dict(type='ZoomDetDataPreprocessor',
+                          offset_input='area_range',
+                          offset_net=dict(type='OffsetNet', base_channels=8)))
+
+
 def test_bad_offset_input_fails_at_build():
     import zoomdet_mm  # noqa: F401
     with pytest.raises(ValueError, match='offset_input'):

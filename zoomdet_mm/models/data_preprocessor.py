@@ -38,6 +38,8 @@ _NO_HOOK = ('ZoomDetDataPreprocessor zooms the images, but no BoxWarpHook is '
             'DetInferencer use, or set '
             'data_preprocessor.enabled=False for the plain detector.')
 
+#: What the zoom generator's input can be (``offset_input``).
+OFFSET_INPUTS = ('area', 'area_range', 'point')
 _NO_IMG_SHAPE = ("ZoomDetDataPreprocessor needs each data sample's img_shape "
                  '(the valid image inside the padded batch) to zoom it; '
                  'samples {missing} have none. Pack it with PackDetInputs '
@@ -145,8 +147,13 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
         offset_input: how that input is resampled from the source:
             ``'area'`` (each pixel the mean of its footprint in the source,
             so an object smaller than the footprint still shows as a faint
-            blob) or ``'point'`` (bilinear at the pixel centres, as a plain
-            resize; at a 6x reduction it skips most 4-12 px objects).
+            blob), ``'area_range'`` (that mean, then per channel the range,
+            max - min, over the same footprint divided by ``std``: a 4 px
+            object in a 6 x 6 footprint keeps its full contrast there;
+            twice the channels, so the generator's network takes
+            ``in_channels=6``) or ``'point'`` (bilinear at the pixel
+            centres, as a plain resize; at a 6x reduction it skips most
+            4-12 px objects).
         field: ``'offsets'`` (default) or ``'separable'``.
         max_axis_zoom: the ``'separable'`` field's bound (default 4).
         offset_jitter: a random warp added in training (default none).
@@ -197,9 +204,9 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
         if downsample < 1:
             raise ValueError(f'ZoomDetDataPreprocessor downsample must be '
                              f'>= 1, got {downsample}')
-        if offset_input not in ('area', 'point'):
-            raise ValueError("ZoomDetDataPreprocessor offset_input must be "
-                             f"'area' or 'point', got {offset_input!r}")
+        if offset_input not in OFFSET_INPUTS:
+            raise ValueError('ZoomDetDataPreprocessor offset_input must be '
+                             f'one of {OFFSET_INPUTS}, got {offset_input!r}')
         if box_transform not in ('nearest', 'exact'):
             raise ValueError("ZoomDetDataPreprocessor box_transform must be "
                              f"'nearest' or 'exact', got {box_transform!r}")
@@ -249,6 +256,8 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
             self.zoom_loss = MODELS.build(zoom_loss)
         self.downsample = float(downsample)
         self.offset_input_mode = offset_input
+        if self.zoom_generator is not None:
+            self._check_input_channels(offset_input)
         self.box_transform = box_transform
         self.detection_grad = detection_grad
         self.box_space = box_space
@@ -459,12 +468,30 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
         return [(max(2, math.ceil(h / d)), max(2, math.ceil(w / d)))
                 for h, w in canvas_shapes]
 
+    def _check_input_channels(self, mode: str) -> None:
+        network = self.zoom_generator.image_network
+        expected = self._offset_input_channels(mode)
+        given = getattr(network, 'in_channels', None)
+        if given is not None and given != expected:
+            raise ValueError(
+                f"ZoomDetDataPreprocessor(offset_input={mode!r}) gives the "
+                f'zoom generator {expected} channels, but its '
+                f'{type(network).__name__} takes in_channels={given}: set '
+                f'in_channels={expected} in its config')
+
+    def _offset_input_channels(self, mode: str) -> int:
+        mean = getattr(self, 'mean', None)
+        channels = 3 if mean is None else int(mean.numel())
+        return 2 * channels if mode == 'area_range' else channels
+
     def offset_input(self, inputs: Tensor, src_shapes: Sequence[Shape],
                      canvas_shapes: Sequence[Shape],
                      canvas_pad: Shape) -> Tensor:
         """The uniform canvas downsampled by ``downsample``, normalised:
         what the offset network sees; its padded extent matches the padded
-        canvas (``inputs``: the raw source batch)."""
+        canvas (``inputs``: the raw source batch). ``'area_range'`` appends
+        each footprint's per-channel range over ``std`` (0 in the
+        padding)."""
         d = self.downsample
         small = self._small_shapes(canvas_shapes)
         small_pad = (max(2, math.ceil(canvas_pad[0] / d)),
@@ -473,13 +500,27 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
             grid = ZoomGrid.uniform(src_shapes, small, small_pad,
                                     device=inputs.device)
             return self.normalize(grid.warp(inputs), small)
-        out = inputs.new_zeros(inputs.shape[:2] + small_pad)
+        channels = inputs.shape[1]
+        ranged = self.offset_input_mode == 'area_range'
+        out = inputs.new_zeros((inputs.shape[0], channels * (1 + ranged))
+                               + small_pad)
         for i, ((hs, ws), (h, w)) in enumerate(zip(src_shapes, small)):
+            source = inputs[i:i + 1, :, :hs, :ws]
             # a box filter over each pixel's footprint (exact and aligned
             # with the grid's pixel centres for an integer reduction)
-            out[i, :, :h, :w] = _area_downsample(
-                inputs[i:i + 1, :, :hs, :ws], (h, w))[0]
-        return self.normalize(out, small)
+            out[i, :channels, :h, :w] = _area_downsample(source, (h, w))[0]
+            if ranged:
+                out[i, channels:, :h, :w] = _footprint_range(source,
+                                                             (h, w))[0]
+        if not ranged:
+            return self.normalize(out, small)
+        spread = out[:, channels:]
+        if self._channel_conversion:
+            spread = spread[:, [2, 1, 0]]
+        if self._enable_normalize:
+            spread = spread.div_(self.std)
+        return torch.cat([self.normalize(out[:, :channels], small), spread],
+                         dim=1)
 
     def zoom(self, inputs: Tensor, samples: List[DetDataSample],
              training: bool) -> Tensor:
@@ -811,6 +852,23 @@ def _area_downsample(image: Tensor, size: Shape) -> Tensor:
     if hs % h == 0 and ws % w == 0:
         return F.avg_pool2d(image, (hs // h, ws // w))
     return F.adaptive_avg_pool2d(image, size)
+
+
+def _footprint_range(image: Tensor, size: Shape) -> Tensor:
+    """``(1, C, H, W)`` -> ``(1, C, *size)``: per channel, max - min over
+    each output pixel's footprint (``_area_downsample``'s windows). For an
+    integer reduction the rows of a footprint are reduced first: a
+    reduction over whole contiguous rows, 3x faster on CPU than
+    ``max_pool2d`` and than reducing along the width first."""
+    (hs, ws), (h, w) = image.shape[-2:], size
+    if hs % h or ws % w:
+        return (F.adaptive_max_pool2d(image, size)
+                + F.adaptive_max_pool2d(-image, size))
+    c, kh, kw = image.shape[1], hs // h, ws // w
+    rows = image.unflatten(2, (h, kh))  # a view, even of a padded batch
+    high = rows.amax(dim=3).unflatten(3, (w, kw)).amax(dim=4)
+    low = rows.amin(dim=3).unflatten(3, (w, kw)).amin(dim=4)
+    return high.sub_(low)
 
 
 def _masks_to_original(grid: ZoomGrid, masks: Tensor, original: Shape,

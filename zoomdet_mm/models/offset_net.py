@@ -110,6 +110,7 @@ class OffsetNet(BaseModule):
             raise ValueError(f'OffsetNet smoothing must be >= 0, got '
                              f'{smoothing}')
         self.out_stride = out_stride
+        self.in_channels = in_channels
         self.smoothing = float(smoothing)
         self.channels_last = channels_last
         self.backbone = ResNet(
