@@ -9,7 +9,7 @@
 # Departure from FOVEA: boxes move into the zoomed space and the detector
 # trains there (this project's box transform), where FOVEA maps its
 # predictions back and trains in the original space.
-_base_ = './fcos_r18-slim_zoomdet_512x384_synthetic-drone.py'
+_base_ = './_base_/fcos_r18-slim_zoomdet-v1_512x384.py'
 model = dict(data_preprocessor=dict(
     offset_net=None,
     field=None,

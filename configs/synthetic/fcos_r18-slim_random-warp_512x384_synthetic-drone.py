@@ -4,7 +4,7 @@
 # zero offsets at test. The detector thus trains on randomly warped
 # canvases, a geometric augmentation, and predicts on the uniform resize:
 # what ZoomDet scores beyond this row is the magnification's.
-_base_ = './fcos_r18-slim_zoomdet_512x384_synthetic-drone.py'
+_base_ = './_base_/fcos_r18-slim_zoomdet-v1_512x384.py'
 model = dict(data_preprocessor=dict(
     offset_net=dict(_delete_=True, type='RandomOffsets', std=0.015,
                     cells=(3, 4)),

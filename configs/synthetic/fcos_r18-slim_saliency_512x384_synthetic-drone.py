@@ -8,7 +8,7 @@
 # - lattice 31 x 51 (rows x columns): FOVEA's grid for a 3:5-ish frame;
 #   a node per ~10 canvas pixels.
 # - fwhm 13 lattice cells: Recasens' kernel for a 31-node grid.
-_base_ = './fcos_r18-slim_zoomdet_512x384_synthetic-drone.py'
+_base_ = './_base_/fcos_r18-slim_zoomdet-v1_512x384.py'
 model = dict(data_preprocessor=dict(
     offset_net=None,
     field=None,

@@ -20,7 +20,7 @@
 #   1: 18.3 / 17.6.
 # What it cannot do: show a small object with more pixels than the uniform
 # canvas has; it only spends the feature cells where the objects are.
-_base_ = './fcos_r18-slim_zoomdet_512x384_synthetic-drone.py'
+_base_ = './_base_/fcos_r18-slim_zoomdet-v1_512x384.py'
 model = dict(
     data_preprocessor=dict(zoom_on='features', offset_net=None, field=None,
                            detection_grad=True),

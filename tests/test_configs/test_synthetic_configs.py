@@ -8,6 +8,8 @@ REPO = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
 FOLDER = osp.join(REPO, 'configs', 'synthetic')
 UNIFORM = 'fcos_r18-slim_uniform_512x384_synthetic-drone.py'
 ZOOMDET = 'fcos_r18-slim_zoomdet_512x384_synthetic-drone.py'
+#: ZoomDet as first measured: the rows trained on it are built on it.
+ZOOMDET_V1 = '_base_/fcos_r18-slim_zoomdet-v1_512x384.py'
 PARENT_KEYS = ('mean', 'std', 'bgr_to_rgb', 'pad_size_divisor')
 
 
@@ -86,8 +88,26 @@ RANDOM_WARP = 'fcos_r18-slim_random-warp_512x384_synthetic-drone.py'
 HIRES = 'fcos_r18-slim_uniform_1024x768_synthetic-drone.py'
 
 
+def test_zoomdet_is_its_first_measured_config_with_the_range_and_beta_1():
+    """The rows built on ZoomDet's first measured settings differ from
+    today's ZoomDet by exactly the offset input (and its channels) and
+    the zoom loss's beta."""
+    zoomdet, first = load(ZOOMDET), load(ZOOMDET_V1)
+    pre_z = dict(zoomdet['model'].pop('data_preprocessor'))
+    pre_f = dict(first['model'].pop('data_preprocessor'))
+    assert (pre_z.pop('offset_input'), pre_f.pop('offset_input', 'area')) \
+        == ('area_range', 'area')
+    net_z, net_f = pre_z.pop('offset_net'), pre_f.pop('offset_net')
+    assert (net_z.pop('in_channels'), net_f.pop('in_channels', 3)) == (6, 3)
+    assert net_z == net_f
+    loss_z, loss_f = pre_z.pop('zoom_loss'), pre_f.pop('zoom_loss')
+    assert (loss_z.pop('beta'), loss_f.pop('beta')) == (1.0, 2.0)
+    assert loss_z == loss_f and pre_z == pre_f
+    assert zoomdet == first
+
+
 def test_random_warp_is_zoomdet_with_random_offsets_and_no_zoom_loss():
-    zoomdet, control = load(ZOOMDET), load(RANDOM_WARP)
+    zoomdet, control = load(ZOOMDET_V1), load(RANDOM_WARP)
     pre_z = dict(zoomdet['model'].pop('data_preprocessor'))
     pre_c = dict(control['model'].pop('data_preprocessor'))
     assert zoomdet['model'] == control['model']
@@ -133,7 +153,7 @@ def test_generator_rows_are_zoomdet_with_another_generator(row):
     """The comparison rows change the zoom generator (and LZU the box
     space and the backbone wrapper), nothing else: the same detector,
     data, schedule, zoom loss, box transform and evaluation."""
-    zoomdet = load(ZOOMDET)
+    zoomdet = load(ZOOMDET_V1)
     other = load(f'fcos_r18-slim_{row}_512x384_synthetic-drone.py')
     pre_z = dict(zoomdet['model'].pop('data_preprocessor'))
     pre_o = dict(other['model'].pop('data_preprocessor'))
@@ -170,7 +190,7 @@ def test_zoomdet_rb_row_moves_the_zoom_to_the_backbone():
     backbone wrapped (the field read off its stride-8, 32-channel level,
     ZoomDet's separable field): the same detector, data, schedule, zoom
     loss, box transform and evaluation; only detection_grad differs."""
-    zoomdet = load(ZOOMDET)
+    zoomdet = load(ZOOMDET_V1)
     rb = load('fcos_r18-slim_zoomdet-rb_512x384_synthetic-drone.py')
     pre_z = dict(zoomdet['model'].pop('data_preprocessor'))
     pre_r = dict(rb['model'].pop('data_preprocessor'))

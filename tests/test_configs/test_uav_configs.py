@@ -321,7 +321,7 @@ def test_synthetic_zoom_loss_is_spelled_out():
                'fcos_r18-slim_zoomdet_512x384_synthetic-drone.py'
                ).model.data_preprocessor
     assert pre.zoom_loss.to_dict() == dict(
-        type='ZoomLoss', alpha=2.0, beta=2.0, eps=1e-2, loss_weight=1.0,
+        type='ZoomLoss', alpha=2.0, beta=1.0, eps=1e-2, loss_weight=1.0,
         reduction='mean', size_range=(0, 32))
     assert 'init_cfg' not in pre.offset_net  # offline: random init
 
