@@ -17,7 +17,7 @@
 #   nears alpha, and the zoom stalled around 1.3.
 # Together: AP 30.7 / AP75 29.3 / AP_s 30.1 / ZR_s 1.60 on val, against
 # 28.9 / 26.0 / 28.0 / 1.29 for the base; the range costs a train step
-# about 2 %.
+# about 2-4 %.
 _base_ = './_base_/fcos_r18-slim_zoomdet-v1_512x384.py'
 model = dict(data_preprocessor=dict(
     offset_input='area_range',
