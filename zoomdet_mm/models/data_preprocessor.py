@@ -469,8 +469,12 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
                 for h, w in canvas_shapes]
 
     def _check_input_channels(self, mode: str) -> None:
+        """The generator's network must take what ``offset_input`` gives:
+        the image's channels, twice for ``'area_range'``."""
         network = self.zoom_generator.image_network
-        expected = self._offset_input_channels(mode)
+        mean = getattr(self, 'mean', None)
+        expected = (3 if mean is None else int(mean.numel())) * (
+            2 if mode == 'area_range' else 1)
         given = getattr(network, 'in_channels', None)
         if given is not None and given != expected:
             raise ValueError(
@@ -478,11 +482,6 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
                 f'zoom generator {expected} channels, but its '
                 f'{type(network).__name__} takes in_channels={given}: set '
                 f'in_channels={expected} in its config')
-
-    def _offset_input_channels(self, mode: str) -> int:
-        mean = getattr(self, 'mean', None)
-        channels = 3 if mean is None else int(mean.numel())
-        return 2 * channels if mode == 'area_range' else channels
 
     def offset_input(self, inputs: Tensor, src_shapes: Sequence[Shape],
                      canvas_shapes: Sequence[Shape],
