@@ -372,6 +372,11 @@ def test_area_downsample_is_the_footprint_mean(source, size):
         ky, kx = hs // h, ws // w
         want = image.reshape(1, 3, h, ky, w, kx).mean(dim=(3, 5))
         torch.testing.assert_close(out, want)
+        # of a cast uint8 image, avg_pool2d's values exactly (the
+        # benchmark's runs were made with it)
+        pixels = (image * 255).round().float()
+        assert torch.equal(_area_downsample(pixels, size),
+                           F.avg_pool2d(pixels, (ky, kx)))
 
 
 @pytest.mark.parametrize('source,size', [((96, 72), (16, 12)),
@@ -397,6 +402,11 @@ def test_footprint_range_is_max_minus_min(source, size, padded):
         blocks = image.reshape(1, 3, h, hs // h, w, ws // w)
         want = blocks.amax(dim=(3, 5)) - blocks.amin(dim=(3, 5))
         torch.testing.assert_close(out, want)
+    # uint8 (the packed source): the float image's range, in float
+    pixels = (batch * 255).round().to(torch.uint8)[..., :hs, :ws]
+    spread = _footprint_range(pixels, size)
+    assert spread.dtype == torch.float32
+    assert torch.equal(spread, _footprint_range(pixels.float(), size))
 
 
 def test_area_range_input_keeps_a_small_objects_contrast():
@@ -427,6 +437,32 @@ def test_area_range_input_keeps_a_small_objects_contrast():
     spread = pre['area_range'].offset_input(
         flat, [(96, 96)], [(96, 96)], (96, 96))[:, 3:]
     assert spread.abs().max() == 0
+
+
+def test_area_range_input_from_the_packed_uint8_source(tiny_coco, tmp_path):
+    """Through the preprocessor, the range read off the packed uint8
+    images (a padded batch of two sizes) gives exactly the offset input
+    of the cast float batch."""
+    cfg = zoomdet_cfg('retinanet', tiny_coco, str(tmp_path),
+                      offset_input='area_range',
+                      offset_net=dict(type='OffsetNet', base_channels=8,
+                                      in_channels=6))
+    pre = build_detector(cfg).data_preprocessor
+    batch = first_batch(cfg, 'test', batch_size=2)
+    batch['inputs'][1] = batch['inputs'][1][:, :-12, :-18]
+    h, w = batch['data_samples'][1].img_shape
+    batch['data_samples'][1].set_metainfo(dict(img_shape=(h - 12,
+                                                          w - 18)))
+    data, packed = pre._source_batch(copy.deepcopy(batch), False)
+    assert [p.dtype for p in packed] == [torch.uint8] * 2
+    src = [tuple(s.img_shape) for s in data['data_samples']]
+    canvas = [tuple(s.metainfo.get('zoom_canvas_shape', s.img_shape))
+              for s in data['data_samples']]
+    pad = pre._padded((max(c[0] for c in canvas), max(c[1] for c in canvas)))
+    got = pre.offset_input(data['inputs'], src, canvas, pad, packed)
+    want = pre.offset_input(data['inputs'], src, canvas, pad)
+    assert got.shape[1] == 6 and got[:, 3:].abs().max() > 0
+    assert torch.equal(got, want)
 
 
 def test_area_range_needs_a_six_channel_network():

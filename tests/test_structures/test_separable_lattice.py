@@ -1,5 +1,6 @@
 """The separable fast path of the grid searches gives the pyramid's answers
 exactly, and is taken exactly where the points are separable."""
+import pytest
 import torch
 
 from zoomdet_mm.structures import ZoomGrid
@@ -78,3 +79,49 @@ def test_exact_inverse_equals_the_bilinear_one():
     assert torch.equal(fast[beyond], corner[beyond].float())
     assert (fast[:3000][~beyond[:3000]] != corner[:3000][
         ~beyond[:3000]].float()).all()
+
+
+def test_grid_axes_build_the_searches_the_grid_would():
+    """A ``from_axis_densities`` grid carries its axes, and the searches
+    built from them (no test of the whole grid, no corner lattice) are
+    the ones its grid gives: the same lattice values, the same boxes both
+    ways and the same zoom ratios, in a padded batch, after ``detach``
+    and per image."""
+    gen = torch.Generator().manual_seed(4)
+    grid = ZoomGrid.from_axis_densities(
+        torch.rand(2, 20, generator=gen) * 3 + 0.3,
+        torch.rand(2, 15, generator=gen) * 3 + 0.3,
+        [(300, 400), (280, 390)], [(60, 80), (55, 77)],
+        out_pad_shape=(64, 80))
+    assert grid.axes is not None
+    plain = ZoomGrid(grid.grid, grid.src_shapes, grid.out_shapes)
+    for i in range(2):
+        for fast, slow in ((grid.corner_pyramid(i),
+                            lattice_search(grid.corners(i))),
+                           (grid.centre_pyramid(i), plain.centre_pyramid(i))):
+            assert isinstance(fast, SeparableLattice)
+            assert torch.equal(fast.xs, slow.xs)
+            assert torch.equal(fast.ys, slow.ys)
+    boxes = [torch.tensor([[10., 20., 30., 45.], [0., 0., 400., 300.],
+                           [100.5, 3.2, 104.1, 9.9]]),
+             torch.tensor([[5., 5., 9., 9.], [385., 270., 390., 280.]])]
+    for copy in (grid, grid.detach()):
+        for mode in ('nearest', 'exact'):
+            for got, want in zip(copy.to_zoomed(boxes, mode),
+                                 plain.to_zoomed(boxes, mode)):
+                assert torch.equal(got, want)
+        for got, want in zip(copy.magnification(boxes),
+                             plain.magnification(boxes)):
+            assert torch.equal(got, want)
+    one = grid[1]
+    assert tuple(one.axes[0].shape) == (1, 77)
+    assert tuple(one.axes[1].shape) == (1, 55)
+    assert torch.equal(one.to_zoomed(boxes[1:], 'exact')[0],
+                       plain.to_zoomed(boxes, 'exact')[1])
+
+
+def test_axes_of_another_shape_are_refused():
+    grid = separable_grid()
+    u, v = grid.axes
+    with pytest.raises(ValueError, match=r'axes must be \(B, W\)'):
+        ZoomGrid(grid.grid, grid.src_shapes, grid.out_shapes, axes=(v, u))

@@ -40,7 +40,7 @@ tensor and the top-left ``out_shapes[i]`` of the canvas; padding is never
 sampled and the canvas padding is left at ``padding_value``.
 """
 import math
-from typing import Dict, List, Optional, Sequence, Tuple, Union
+from typing import Callable, Dict, List, Optional, Sequence, Tuple, Union
 
 import torch
 import torch.nn.functional as F
@@ -146,10 +146,18 @@ class ZoomGrid:
         src_shapes: the valid source ``(h, w)`` of each image.
         out_shapes: the valid canvas ``(h, w)`` of each image, each side at
             least 2 pixels.
+        axes: for a separable grid, ``(u, v)``: ``(B, W_pad)`` source ``u``
+            of each canvas column and ``(B, H_pad)`` source ``v`` of each
+            row, ``grid[b, i, j] == (u[b, j], v[b, i])``
+            (``from_axis_densities`` gives them). The searches of the box
+            transforms and of ``magnification`` are then built from them
+            instead of from the whole grid (the same answers). ``None``:
+            any grid.
     """
 
     def __init__(self, grid: Tensor, src_shapes: Shapes,
-                 out_shapes: Shapes) -> None:
+                 out_shapes: Shapes,
+                 axes: Optional[Tuple[Tensor, Tensor]] = None) -> None:
         if grid.ndim != 4 or grid.shape[-1] != 2:
             raise ValueError('grid must be (B, H, W, 2), got '
                              f'{tuple(grid.shape)}')
@@ -167,6 +175,16 @@ class ZoomGrid:
         for (h, w) in self.src_shapes:
             if h < 1 or w < 1:
                 raise ValueError(f'empty source shape {(h, w)}')
+        if axes is not None:
+            u, v = axes
+            if tuple(u.shape) != (batch, grid.shape[2]) or \
+                    tuple(v.shape) != (batch, grid.shape[1]):
+                raise ValueError(
+                    f'axes must be (B, W) and (B, H) for a grid of '
+                    f'{tuple(grid.shape)}, got {tuple(u.shape)} and '
+                    f'{tuple(v.shape)}')
+            axes = (u.to(self.grid.dtype), v.to(self.grid.dtype))
+        self.axes = axes
         # Search structures, built on first use (no grad): over the corner
         # lattice for the nearest-neighbour transform, over the pixel
         # centres for the windows of the magnification.
@@ -293,7 +311,7 @@ class ZoomGrid:
                                 [h for h, _ in src_shapes], pad_h)
         grid = torch.stack([u[:, None, :].expand(-1, pad_h, -1),
                             v[:, :, None].expand(-1, -1, pad_w)], dim=-1)
-        return cls(grid, src_shapes, out_shapes)
+        return cls(grid, src_shapes, out_shapes, axes=(u, v))
 
     @classmethod
     def from_lattice(cls, positions: Tensor, src_shape: Shapes,
@@ -363,12 +381,17 @@ class ZoomGrid:
         return grid
 
     def to(self, device: Union[str, torch.device]) -> 'ZoomGrid':
+        axes = None if self.axes is None else tuple(a.to(device)
+                                                    for a in self.axes)
         return ZoomGrid(self.grid.to(device), self.src_shapes,
-                        self.out_shapes)
+                        self.out_shapes, axes)
 
     def detach(self) -> 'ZoomGrid':
         """The same map, cut from the graph of whatever made it."""
-        return ZoomGrid(self.grid.detach(), self.src_shapes, self.out_shapes)
+        axes = None if self.axes is None else tuple(a.detach()
+                                                    for a in self.axes)
+        return ZoomGrid(self.grid.detach(), self.src_shapes, self.out_shapes,
+                        axes)
 
     def __deepcopy__(self, memo: dict) -> 'ZoomGrid':
         # A ZoomGrid is never modified, so copies may share it: mmdet deep-
@@ -382,8 +405,12 @@ class ZoomGrid:
     def __getitem__(self, index: int) -> 'ZoomGrid':
         """The one-image grid of ``index``, cropped to its valid canvas."""
         h, w = self.out_shapes[index]
+        axes = None if self.axes is None else (
+            self.axes[0][index:index + 1, :w],
+            self.axes[1][index:index + 1, :h])
         return ZoomGrid(self.grid[index:index + 1, :h, :w],
-                        [self.src_shapes[index]], [self.out_shapes[index]])
+                        [self.src_shapes[index]], [self.out_shapes[index]],
+                        axes)
 
     @property
     def out_pad_shape(self) -> Shape:
@@ -423,14 +450,33 @@ class ZoomGrid:
     def corner_pyramid(self, index: int) -> Search:
         """Nearest-neighbour search over the corner lattice (cached)."""
         if self._corner_pyramids[index] is None:
-            self._corner_pyramids[index] = lattice_search(self.corners(index))
+            # a separable grid's corners are separable: the lattice of each
+            # axis's centres (the values ``corners`` gives, exactly)
+            self._corner_pyramids[index] = self._separable_search(
+                index, _lattice_1d) or lattice_search(self.corners(index))
         return self._corner_pyramids[index]
 
     def centre_pyramid(self, index: int) -> Search:
         """Block bounds of the mapped pixel centres (cached)."""
         if self._centre_pyramids[index] is None:
-            self._centre_pyramids[index] = lattice_search(self.points(index))
+            self._centre_pyramids[index] = self._separable_search(
+                index, lambda centres: centres) or lattice_search(
+                    self.points(index))
         return self._centre_pyramids[index]
+
+    def _separable_search(self, index: int, lattice: Callable[[Tensor],
+                                                              Tensor]
+                          ) -> Optional[SeparableLattice]:
+        """The search over ``lattice`` of image ``index``'s axes where they
+        are given and increasing, else None."""
+        if self.axes is None:
+            return None
+        h, w = self.out_shapes[index]
+        xs = lattice(self.axes[0][index, :w].detach())
+        ys = lattice(self.axes[1][index, :h].detach())
+        if bool((xs[1:] > xs[:-1]).all()) and bool((ys[1:] > ys[:-1]).all()):
+            return SeparableLattice(xs, ys)
+        return None
 
     # ------------------------------------------------------------------
     # pixels: source -> zoomed
