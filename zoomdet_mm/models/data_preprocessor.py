@@ -452,6 +452,12 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
         overwritten (no backward reads a resampling's output)."""
         if self._channel_conversion:
             images = images[:, [2, 1, 0]]
+        return self._normalize_converted(images, shapes)
+
+    def _normalize_converted(self, images: Tensor,
+                             shapes: Sequence[Shape]) -> Tensor:
+        """``normalize`` of images already in the model's channel order,
+        in place."""
         if not self._enable_normalize:
             return images
         images = images.sub_(self.mean).div_(self.std)
@@ -520,13 +526,12 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
                     (h, w))[0]
         if not ranged:
             return self.normalize(out, small)
-        spread = out[:, channels:]
-        if self._channel_conversion:
-            spread = spread[:, [2, 1, 0]]
+        if self._channel_conversion:  # both parts at once: one copy
+            out = out[:, [2, 1, 0, 5, 4, 3]]
+        self._normalize_converted(out[:, :channels], small)
         if self._enable_normalize:
-            spread = spread.div_(self.std)
-        return torch.cat([self.normalize(out[:, :channels], small), spread],
-                         dim=1)
+            out[:, channels:].div_(self.std)
+        return out
 
     def zoom(self, inputs: Tensor, samples: List[DetDataSample],
              training: bool, packed: Optional[Sequence[Tensor]] = None

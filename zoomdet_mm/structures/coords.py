@@ -15,7 +15,8 @@ Size = Union[int, float, Tensor]
 
 def pixel_to_normalized(coords: Tensor, size: Size) -> Tensor:
     """Continuous pixel coordinates in ``[0, size]`` -> ``[-1, 1]``."""
-    return coords * (2.0 / size) - 1.0
+    # one new tensor, not two: this runs on every grid before each warp
+    return (coords * (2.0 / size)).sub_(1.0)
 
 
 def normalized_to_pixel(coords: Tensor, size: Size) -> Tensor:
