@@ -27,6 +27,8 @@ from synthetic_benchmark import main as benchmark
 DEMO_DEFAULTS = ['--out', 'outputs/demo', '--seeds', '0', '--iters', '600',
                  '--methods', 'uniform', 'zoomdet',
                  '--pictures', '3', '--timing-images', '8',
+                 # the benchmark's 40 would add half a minute
+                 '--timing-steps', '16',
                  '--log-interval', '50']
 
 

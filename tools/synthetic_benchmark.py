@@ -96,7 +96,7 @@ from mmengine.runner import Runner, load_checkpoint
 import zoomdet_mm
 from mmdet.registry import DATASETS, MODELS
 from zoomdet_mm.apis import (allocator_settings, count_flops,
-                             time_round_robin)
+                             paired_ratio_quartiles, round_robin_samples)
 from zoomdet_mm.datasets import SyntheticDroneSpec, make_synthetic_drone
 from zoomdet_mm.engine.box_warp import unwrap_detector, zoom_preprocessor
 from zoomdet_mm.models import TwoPassZoomDetector
@@ -433,17 +433,23 @@ def train_step(cfg: Config) -> Callable[[], None]:
 
 
 def measure_train_ratio(cfgs: Dict[str, Config], steps: int, warmup: int,
-                        clock: Clock) -> Dict[str, float]:
+                        clock: Clock) -> Dict[str, object]:
     """Median train-step seconds of each config, timed in alternating
-    order, and ``ratio`` = second / first."""
+    order; ``ratio`` = second / first (of the medians), and
+    ``ratio_quartiles``, those of the ratios of the steps run side by side
+    (the timing's own spread)."""
     names = list(cfgs)
     clock(f'timing train steps of {names}, alternating, {steps} each')
-    times = time_round_robin({n: train_step(c) for n, c in cfgs.items()},
-                             steps, warmup=warmup)
-    out = {f'{n}_s': times[n] for n in names}
+    samples = round_robin_samples(
+        {n: train_step(c) for n, c in cfgs.items()}, steps, warmup=warmup)
+    times = {n: statistics.median(v) for n, v in samples.items()}
+    out: Dict[str, object] = {f'{n}_s': times[n] for n in names}
     out['ratio'] = times[names[1]] / times[names[0]]
+    out['ratio_quartiles'] = paired_ratio_quartiles(samples[names[1]],
+                                                    samples[names[0]])
     clock('train step: ' + ', '.join(f'{n} {times[n]:.3f} s' for n in names)
-          + f', ratio {out["ratio"]:.3f}')
+          + f', ratio {out["ratio"]:.3f} (paired quartiles '
+          + ' / '.join(f'{q:.3f}' for q in out['ratio_quartiles']) + ')')
     return out
 
 
@@ -486,16 +492,21 @@ def measure_cost(cfgs: Dict[str, Config], checkpoints: Dict[str, str],
 
     clock(f'timing inference of {list(cfgs)} on {count} test images')
     with torch.no_grad():
-        seconds = time_round_robin({n: infer(n) for n in cfgs}, count)
+        samples = round_robin_samples({n: infer(n) for n in cfgs}, count)
     for name in cfgs:
-        out[name]['ms_per_image'] = 1000 * seconds[name]
+        out[name]['ms_per_image'] = 1000 * statistics.median(samples[name])
+        if 'uniform' in cfgs and name != 'uniform':
+            # each round's two calls ran the same image side by side
+            out[name]['ratio_to_uniform_quartiles'] = paired_ratio_quartiles(
+                samples[name], samples['uniform'])
     return out
 
 
-def cached(path: str, key: str, compute: Callable[[], dict]) -> dict:
+def cached(path: str, key: str, compute: Callable[[], dict],
+           refresh: bool = False) -> dict:
     """``compute()``, stored in ``path`` with ``key``; reused while the key
-    is the same."""
-    if osp.isfile(path):
+    is the same, unless ``refresh``."""
+    if osp.isfile(path) and not refresh:
         with open(path) as f:
             stored = json.load(f)
         if stored.get('key') == key:
@@ -572,9 +583,17 @@ GOALS = (
 )
 
 
-def goal_check(summary: dict, train_ratio: Optional[float] = None
+def _quartiles(values: Optional[Sequence[float]]) -> str:
+    if not values:
+        return ''
+    return (' (paired quartiles ' + ' / '.join(f'{q:.3f}' for q in values)
+            + ')')
+
+
+def goal_check(summary: dict, train_step: Optional[dict] = None
                ) -> List[str]:
-    """One line per goal that the measured rows can decide."""
+    """One line per goal that the measured rows can decide (``train_step``:
+    ``measure_train_ratio``'s result for uniform and ZoomDet)."""
     if 'zoomdet' not in summary:
         return []
     zoom, lines = summary['zoomdet'], []
@@ -592,17 +611,21 @@ def goal_check(summary: dict, train_ratio: Optional[float] = None
                      f"{summary[other]['train_compute']:.2f}x ZoomDet's "
                      'compute)')
         lines.append(line)
-    if train_ratio is not None:
-        lines.append(f'train-step ratio zoomdet / uniform: {train_ratio:.3f}'
+    if train_step is not None:
+        ratio = train_step['ratio']
+        lines.append(f'train-step ratio zoomdet / uniform: {ratio:.3f}'
                      f' (goal <= 1.15): '
-                     f'{"met" if train_ratio <= 1.15 else "NOT met"}')
+                     f'{"met" if ratio <= 1.15 else "NOT met"}'
+                     + _quartiles(train_step.get('ratio_quartiles')))
     cost = {m: s['cost'] for m, s in summary.items() if 'cost' in s}
     if 'uniform' in cost and 'zoomdet' in cost:
         ratio = (cost['zoomdet']['ms_per_image']
                  / cost['uniform']['ms_per_image'])
         lines.append(f'inference ratio zoomdet / uniform (end to end): '
                      f'{ratio:.3f} (goal <= 1.20): '
-                     f'{"met" if ratio <= 1.2 else "NOT met"}')
+                     f'{"met" if ratio <= 1.2 else "NOT met"}'
+                     + _quartiles(cost['zoomdet'].get(
+                         'ratio_to_uniform_quartiles')))
     return lines
 
 
@@ -644,7 +667,7 @@ def markdown(summary: dict, rows: Sequence[dict], settings: dict) -> str:
                      + ' | ' + ' | '.join(cells + _cost_cells(columns))
                      + ' |')
     lines += ['', *[f'- {g}' for g in goal_check(
-        summary, (settings.get('train_step') or {}).get('ratio'))], '',
+        summary, settings.get('train_step'))], '',
         '## Runs', '', '| method | seed | ' + ' | '.join(names) + ' |',
         '|---' * (len(names) + 2) + '|']
     for r in rows:
@@ -758,11 +781,16 @@ def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
                         help=f'rows to run, of {list(METHODS)} and --method')
     parser.add_argument('--method', action='append', default=[],
                         metavar='NAME=CONFIG', help='an extra row')
-    parser.add_argument('--timing-steps', type=int, default=16,
+    parser.add_argument('--timing-steps', type=int, default=40,
                         help='timed train steps per config for '
                         'uniform-matched (alternating)')
-    parser.add_argument('--timing-images', type=int, default=24,
+    parser.add_argument('--timing-images', type=int, default=48,
                         help='test images timed per row for ms/image')
+    parser.add_argument('--retime', action='store_true',
+                        help='time again instead of reusing the stored '
+                        'timings (compute_match*.json, cost.json), whose '
+                        'keys see the configs and the data but not the '
+                        'code: after a change that makes a row faster')
     parser.add_argument('--pictures', type=int, default=3,
                         help='frames to draw (0: none)')
     parser.add_argument('--picture-split', choices=('test', 'val'),
@@ -833,7 +861,8 @@ def main(argv: Optional[Sequence[str]] = None,
             run_key(pair[MATCHED_TO], dict(uniform=run_key(
                 pair[base], data), steps=args.timing_steps)),
             lambda pair=pair: measure_train_ratio(pair, args.timing_steps,
-                                                  3, clock))
+                                                  3, clock),
+            refresh=args.retime)
     train_step_cost = ratios.get('uniform')
 
     def iters_of(method: str) -> int:
@@ -873,7 +902,8 @@ def main(argv: Optional[Sequence[str]] = None,
             + f'-{args.timing_images}-no-annotations',
             lambda: measure_cost({m: c for m, (c, _, _) in final.items()},
                                  {m: p for m, (_, p, _) in final.items()},
-                                 args.timing_images, clock))
+                                 args.timing_images, clock),
+            refresh=args.retime)
     compute = {m: train_compute(methods, m, iters_of, ratios)
                for m in args.methods}
     summary = summarize(rows, args.methods, cost, compute)
@@ -892,7 +922,7 @@ def main(argv: Optional[Sequence[str]] = None,
         f'{"CUDA" if torch.cuda.is_available() else "no GPU"}',
         allocator=allocator_settings(),
         command=' '.join([osp.basename(sys.argv[0]), *sys.argv[1:]]))
-    goals = goal_check(summary, (train_step_cost or {}).get('ratio'))
+    goals = goal_check(summary, train_step_cost)
     results = dict(settings=settings, summary=summary, runs=rows,
                    goals=goals)
     if args.pictures > 0:

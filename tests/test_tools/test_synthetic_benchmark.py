@@ -37,7 +37,8 @@ def demo_run(tmp_path_factory):
 @pytest.fixture(scope='module')
 def benchmark_run(tmp_path_factory):
     """Every default row at tiny sizes, 3 iterations, then the same call
-    again (which must reuse every run); and the tool's module."""
+    again (which must reuse every run), then again with ``--retime``; and
+    the tool's module."""
     root = tmp_path_factory.mktemp('benchmark')
     argv = ['--data', str(root / 'data'), '--out', str(root / 'out'),
             '--iters', '3', '--seeds', '0', '--timing-steps', '2',
@@ -49,7 +50,16 @@ def benchmark_run(tmp_path_factory):
         stamps = {p: p.stat().st_mtime_ns
                   for p in (root / 'out').glob('*/result.json')}
         second = bench.main(argv)
-    return root / 'out', first, second, stamps, bench
+        table = (root / 'out' / 'results.md').read_text()
+        unchanged = {p: p.stat().st_mtime_ns for p in stamps}
+        timings = {p: p.stat().st_mtime_ns for p in (root / 'out').glob(
+            '*.json') if p.name.startswith(('compute_match', 'cost'))}
+        bench.main(argv + ['--retime'])
+        retimed = {p: p.stat().st_mtime_ns for p in timings}
+        kept = {p: p.stat().st_mtime_ns for p in stamps
+                if 'uniform-matched' not in str(p)}
+    return (root / 'out', first, second, stamps, bench,
+            (table, unchanged, timings, retimed, kept))
 
 
 def test_demo_trains_and_scores_both_rows_on_the_test_split(demo_run):
@@ -97,7 +107,8 @@ def test_demo_writes_results_cost_and_pictures(demo_run):
 
 
 def test_benchmark_rows_compute_matching_and_resuming(benchmark_run):
-    out, first, second, stamps, bench = benchmark_run
+    out, first, second, stamps, bench, (table, unchanged, *_) = \
+        benchmark_run
     runs = {r['method']: r for r in first['runs']}
     assert list(runs) == ['uniform', 'uniform-matched', 'zoomdet',
                           'random-warp']
@@ -107,6 +118,9 @@ def test_benchmark_rows_compute_matching_and_resuming(benchmark_run):
     assert timing['uniform_s'] > 0 and timing['zoomdet_s'] > 0
     ratio = timing['ratio']
     assert ratio == pytest.approx(timing['zoomdet_s'] / timing['uniform_s'])
+    # the spread of the ratios of the steps run side by side
+    q1, median, q3 = timing['ratio_quartiles']
+    assert 0 < q1 <= median <= q3
     assert runs['uniform-matched']['iters'] == max(1, round(3 * ratio))
     assert runs['uniform']['iters'] == runs['zoomdet']['iters'] == 3
     assert runs['random-warp']['iters'] == 3
@@ -149,17 +163,33 @@ def test_benchmark_rows_compute_matching_and_resuming(benchmark_run):
                      if other is None or other in runs] + [
         'train-step ratio zoomdet / uniform', 'inference ratio zoomdet / '
         'uniform (end to end)']
-    table = (out / 'results.md').read_text()
-    for method, run in runs.items():
+    for method, run in runs.items():  # the table of the second call
         assert (f"| {method} | {run['iters']} | "
                 f"{compute[method]:.2f}x | ") in table, method
     # the second call trained nothing and measured nothing again
-    assert {p: p.stat().st_mtime_ns for p in stamps} == stamps
+    assert unchanged == stamps
     assert len(stamps) == 4
     assert second['runs'] == first['runs']
     assert second['settings']['train_step'] == first['settings'][
         'train_step']
     assert second['summary'] == first['summary']
+    q1, median, q3 = summary['zoomdet']['cost']['ratio_to_uniform_quartiles']
+    assert 0 < q1 <= median <= q3
+    assert 'ratio_to_uniform_quartiles' not in summary['uniform']['cost']
+
+
+def test_retime_measures_again_and_trains_nothing_it_need_not(
+        benchmark_run):
+    """``--retime``: the stored train-step and inference timings are
+    measured again (their keys do not see the code); the runs whose
+    iterations did not depend on them are reused."""
+    _, _, _, stamps, _, (_, _, timings, retimed, kept) = benchmark_run
+    names = sorted(p.name for p in timings)
+    assert names == ['compute_match.json', 'compute_match_random-warp.json',
+                     'cost.json']
+    assert all(retimed[p] != timings[p] for p in timings)
+    assert len(kept) == 3  # uniform, zoomdet, random-warp
+    assert all(kept[p] == stamps[p] for p in kept)
 
 
 def test_a_changed_setting_trains_again(tools, tmp_path):
@@ -208,15 +238,17 @@ def test_summary_mean_spread_and_goals(tools):
     assert summary['zoomdet']['AP_s']['std'] == pytest.approx(1.41421356)
     assert summary['zoomdet']['ZR_s']['min'] == 1.5
     assert summary['zoomdet']['AP_m']['mean'] == -1.0  # no such boxes
-    goals = bench.goal_check(summary, train_ratio=1.2)
+    goals = bench.goal_check(summary, dict(ratio=1.2,
+                                           ratio_quartiles=[1.1, 1.2, 1.3]))
     # AP_s +5.0 over uniform-matched: met; AP +1.0: not; ZR_s 1.6: met;
     # no random-warp row: no line for it
     assert goals[0] == 'AP_s vs uniform-matched: +5.00 (goal >= +4.00): met'
     assert goals[1] == 'AP vs uniform-matched: +1.00 (goal >= +2.00): NOT met'
     assert not any('random-warp' in g for g in goals)
     assert 'ZR_s: 1.60 (goal >= 1.50): met' in goals
-    assert goals[-1].startswith('train-step ratio zoomdet / uniform: 1.200')
-    assert goals[-1].endswith('NOT met')
+    assert goals[-1] == ('train-step ratio zoomdet / uniform: 1.200 (goal '
+                         '<= 1.15): NOT met (paired quartiles 1.100 / '
+                         '1.200 / 1.300)')
 
 
 def test_train_compute_of_matched_and_test_only_rows(tools):

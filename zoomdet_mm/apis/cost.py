@@ -33,12 +33,13 @@ def sync(device: str) -> None:
         torch.cuda.synchronize()
 
 
-def time_round_robin(fns: Dict[str, Callable[[], object]], repeat: int,
-                     device: str = 'cpu', warmup: int = 1
-                     ) -> Dict[str, float]:
-    """Median seconds of each step, the steps run in turns whose order
-    flips every round (A B, B A, ...), so a drift of the machine hits every
-    step alike; ``warmup`` untimed calls of each first."""
+def round_robin_samples(fns: Dict[str, Callable[[], object]], repeat: int,
+                        device: str = 'cpu', warmup: int = 1
+                        ) -> Dict[str, List[float]]:
+    """Seconds of each call of each step, ``repeat`` calls each, the steps
+    run in turns whose order flips every round (A B, B A, ...), so a drift
+    of the machine hits every step alike and round ``k``'s calls are
+    neighbours in time; ``warmup`` untimed calls of each first."""
     for fn in fns.values():
         for _ in range(warmup):
             fn()
@@ -52,7 +53,27 @@ def time_round_robin(fns: Dict[str, Callable[[], object]], repeat: int,
             sync(device)
             times[name].append(time.perf_counter() - start)
         order.reverse()
-    return {k: statistics.median(times[k]) for k in fns}
+    return times
+
+
+def time_round_robin(fns: Dict[str, Callable[[], object]], repeat: int,
+                     device: str = 'cpu', warmup: int = 1
+                     ) -> Dict[str, float]:
+    """Median seconds of each step, timed by ``round_robin_samples``."""
+    return {k: statistics.median(v) for k, v in round_robin_samples(
+        fns, repeat, device, warmup).items()}
+
+
+def paired_ratio_quartiles(numerator: List[float],
+                           denominator: List[float]) -> List[float]:
+    """Quartiles ``[q1, median, q3]`` of the per-round ratios of two
+    ``round_robin_samples`` series: how far one timing's ratio can be
+    trusted (each round's pair ran side by side)."""
+    ratios = [a / b for a, b in zip(numerator, denominator)]
+    if len(ratios) < 2:
+        return ratios * 3
+    q1, q2, q3 = statistics.quantiles(ratios, n=4, method='inclusive')
+    return [q1, q2, q3]
 
 
 def count_flops(model: nn.Module, batch: dict) -> Dict[str, float]:
