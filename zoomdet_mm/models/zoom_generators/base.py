@@ -88,7 +88,10 @@ def cells_per_image(run: Callable[[Tensor], Tensor], network: nn.Module,
     cells: List[Optional[Tensor]] = [None] * len(small_shapes)
     for shape in dict.fromkeys(small_shapes):
         index = [i for i, s in enumerate(small_shapes) if s == shape]
-        out = run(small[index, :, :shape[0], :shape[1]])
+        # one group of all images (the usual batch) is a view, not a copy
+        # (ZoomDet-rb's input is a 34 MB feature level at 800 x 1333)
+        group = small if len(index) == len(small_shapes) else small[index]
+        out = run(group[:, :, :shape[0], :shape[1]])
         for k, i in enumerate(index):
             cells[i] = out[k]
     return cells
