@@ -18,6 +18,10 @@
 # Together: AP 30.7 / AP75 29.3 / AP_s 30.1 / ZR_s 1.60 on val, against
 # 28.9 / 26.0 / 28.0 / 1.29 for the base; the range costs a train step
 # about 2-4 %.
+# The offset network stays on the canvas downsampled 2x (the base's):
+# cheaper ones, 4x or 8x down with upsampling blocks to the same 16 px
+# cells, zoomed less on val (ZR_s 1.45-1.51) and saved 2 ms of 48 per
+# image (README, "What the zoom costs").
 _base_ = './_base_/fcos_r18-slim_zoomdet-v1_512x384.py'
 model = dict(data_preprocessor=dict(
     offset_input='area_range',
