@@ -522,7 +522,8 @@ class ZoomDetDataPreprocessor(DetDataPreprocessor):
             out[i, :channels, :h, :w] = _area_downsample(source, (h, w))[0]
             if ranged:
                 out[i, channels:, :h, :w] = _footprint_range(
-                    source if packed is None else packed[i][None],
+                    source if packed is None else
+                    packed[i][None, :, :hs, :ws],
                     (h, w))[0]
         if not ranged:
             return self.normalize(out, small)

@@ -249,15 +249,24 @@ class SeparableLattice:
         return owner, i * len(self.xs) + j
 
 
+def increasing_lattice(xs: Tensor, ys: Tensor
+                       ) -> Optional[SeparableLattice]:
+    """The ``SeparableLattice`` of axes ``xs`` and ``ys`` where both are
+    strictly increasing (its searches need it), else None."""
+    xs, ys = xs.detach(), ys.detach()
+    if bool((xs[1:] > xs[:-1]).all()) and bool((ys[1:] > ys[:-1]).all()):
+        return SeparableLattice(xs, ys)
+    return None
+
+
 def lattice_search(points: Tensor):
     """The search structure for ``(H, W, 2)`` mapped points: a
     ``SeparableLattice`` where the points are exactly separable and
     increasing along both axes, else a ``BoundsPyramid``."""
     p = points.detach()
     xs, ys = p[0, :, 0], p[:, 0, 1]
+    separable = None
     if (torch.equal(p[..., 0], xs.expand_as(p[..., 0]))
-            and torch.equal(p[..., 1], ys[:, None].expand_as(p[..., 1]))
-            and bool((xs[1:] > xs[:-1]).all())
-            and bool((ys[1:] > ys[:-1]).all())):
-        return SeparableLattice(xs, ys)
-    return BoundsPyramid(points)
+            and torch.equal(p[..., 1], ys[:, None].expand_as(p[..., 1]))):
+        separable = increasing_lattice(xs, ys)
+    return separable or BoundsPyramid(points)

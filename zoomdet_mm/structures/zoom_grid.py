@@ -48,7 +48,8 @@ from torch import Tensor
 
 from .boxes import box_area, clip_and_hold
 from .coords import pixel_to_normalized
-from .grid_search import BoundsPyramid, SeparableLattice, lattice_search
+from .grid_search import (BoundsPyramid, SeparableLattice,
+                          increasing_lattice, lattice_search)
 
 Shape = Tuple[int, int]
 Shapes = Union[Shape, Sequence[Shape]]
@@ -472,11 +473,8 @@ class ZoomGrid:
         if self.axes is None:
             return None
         h, w = self.out_shapes[index]
-        xs = lattice(self.axes[0][index, :w].detach())
-        ys = lattice(self.axes[1][index, :h].detach())
-        if bool((xs[1:] > xs[:-1]).all()) and bool((ys[1:] > ys[:-1]).all()):
-            return SeparableLattice(xs, ys)
-        return None
+        return increasing_lattice(lattice(self.axes[0][index, :w].detach()),
+                                  lattice(self.axes[1][index, :h].detach()))
 
     # ------------------------------------------------------------------
     # pixels: source -> zoomed
