@@ -1,7 +1,9 @@
 """ZoomResize: keep a high-resolution source for the zoom to sample from."""
 from typing import Optional, Tuple
 
+import cv2
 import mmcv
+import numpy as np
 from mmdet.datasets.transforms import Resize
 from mmdet.registry import TRANSFORMS
 
@@ -20,6 +22,14 @@ class ZoomResize(Resize):
     real detail, as in the authors' code. Boxes, masks and ``scale_factor``
     follow the source. Add ``'zoom_canvas_shape'`` to ``PackDetInputs``'s
     ``meta_keys``.
+
+    The source is handed on channel-planar: ``results['img']`` is still an
+    ``(h, w, C)`` array, a view of ``(C, h, w)`` memory
+    (``channel_planar``), which ``PackDetInputs`` packs without copying.
+    Its transposition of a contiguous frame took 2.7 ms of 4.1 per
+    1536 x 1152 frame here, against 0.4 ms for the split into planes.
+    Transforms after this one see the same pixels; OpenCV copies such a
+    view to its own layout where it needs to.
 
     Args:
         scale: the canvas scale ``(w, h)``, as ``Resize``'s.
@@ -64,6 +74,7 @@ class ZoomResize(Resize):
         self._resize_masks(results)
         self._resize_seg(results)
         self._record_homography_matrix(results)
+        results['img'] = channel_planar(results['img'])
         results['zoom_canvas_shape'] = (canvas[1], canvas[0])
         return results
 
@@ -71,3 +82,18 @@ class ZoomResize(Resize):
         return (f'{self.__class__.__name__}(scale={self.scale}, '
                 f'max_source_scale={self.max_source_scale}, '
                 f'keep_ratio={self.keep_ratio})')
+
+
+def channel_planar(image: np.ndarray) -> np.ndarray:
+    """An ``(h, w, C)`` image -> the same pixels as an ``(h, w, C)`` view of
+    ``(C, h, w)`` contiguous memory (``image`` itself if it already is, or
+    has no channel axis): what ``PackDetInputs`` turns into a ``(C, h, w)``
+    tensor without a copy."""
+    if image.ndim != 3 or image.transpose(2, 0, 1).flags.c_contiguous:
+        return image
+    planes = np.empty((image.shape[2],) + image.shape[:2], image.dtype)
+    if image.shape[2] <= 4:  # OpenCV's SIMD split; it writes into planes
+        cv2.split(np.ascontiguousarray(image), list(planes))
+    else:
+        planes[...] = image.transpose(2, 0, 1)
+    return planes.transpose(1, 2, 0)
