@@ -9,6 +9,7 @@ import os.path as osp
 import pytest
 import torch
 import torch.nn as nn
+import torch.nn.functional as F
 from mmengine.hooks import Hook
 from mmengine.runner import Runner
 from zoom_helpers import (boxes_of, build_detector, first_batch,
@@ -19,6 +20,7 @@ from mmdet.registry import MODELS
 from tiny_configs import tiny_detector_cfg
 from zoomdet_mm.engine.box_warp import feature_grids
 from zoomdet_mm.models import FeatureZoomBackbone
+from zoomdet_mm.models.backbones.feature_zoom import conv_by_taps
 from zoomdet_mm.structures import ZoomGrid
 
 C3 = 16  # channels of the tiny ResNet-18's second stage (stride 8)
@@ -349,3 +351,29 @@ def test_backbone_offset_grad_false_keeps_the_zoom_loss_out_of_the_backbone(
             assert stage is not None and stage.abs().sum() > 0
         else:
             assert stage is None or not stage.any()
+
+
+@pytest.mark.parametrize('kernel', [1, 3, 5])
+@pytest.mark.parametrize('batch', [1, 2])
+def test_conv_by_taps_is_the_convolution(kernel, batch):
+    """The offset head's convolution, on a contiguous level and on a view of
+    a padded one (what the generator hands it in eval), equals F.conv2d,
+    values and gradients (in float64: to rounding)."""
+    gen = torch.Generator().manual_seed(kernel * 10 + batch)
+    padded = torch.randn(batch, 6, 9, 12, generator=gen,
+                         dtype=torch.float64)
+    weight = torch.randn(2, 6, kernel, kernel, generator=gen,
+                         dtype=torch.float64)
+    bias = torch.randn(2, generator=gen, dtype=torch.float64)
+    for x in (padded, padded[:, :, :7, :10]):
+        for b in (bias, None):
+            torch.testing.assert_close(
+                conv_by_taps(x, weight, b),
+                F.conv2d(x, weight, b, padding=kernel // 2),
+                rtol=1e-12, atol=1e-12)
+    inputs = (padded[:, :, :7, :10].clone().requires_grad_(),
+              weight.clone().requires_grad_(), bias.clone().requires_grad_())
+    assert torch.autograd.gradcheck(conv_by_taps, inputs)
+    for shape in ((2, 6, kernel, kernel + 1), (2, 6, 2, 2)):
+        with pytest.raises(ValueError, match='odd square kernel'):
+            conv_by_taps(padded, padded.new_zeros(shape), bias)

@@ -22,7 +22,9 @@ import math
 from dataclasses import replace
 from typing import Optional, Sequence, Tuple, Union
 
+import torch
 import torch.nn as nn
+import torch.nn.functional as F
 from mmdet.registry import MODELS
 from mmengine.model import BaseModule
 from mmengine.registry import DefaultScope
@@ -55,6 +57,12 @@ class FeatureOffsets(BaseModule):
     ``out_stride`` is 1: one offset cell per feature cell (the generator's
     ``downsample`` is the level's stride).
 
+    The convolution runs as ``conv_by_taps``: one matrix product of all
+    its taps with the level, then the taps' shifted sums. A convolution
+    to two channels is a poor fit for oneDNN's CPU kernels: on a
+    ResNet-50's C3 at 800 x 1333 (512 x 100 x 167 cells, a view of the
+    padded level) it took 31 ms there, against 4 ms this way.
+
     Args:
         in_channels: channels of the feature level it reads.
         kernel_size: odd; 3 costs ``18 in_channels + 2`` parameters
@@ -85,7 +93,39 @@ class FeatureOffsets(BaseModule):
 
     def forward(self, x: Tensor) -> Tensor:
         """``(B, in_channels, h, w)`` -> ``(B, 2, h, w)``."""
-        return self.conv(x)
+        return conv_by_taps(x, self.conv.weight, self.conv.bias)
+
+
+def conv_by_taps(x: Tensor, weight: Tensor, bias: Optional[Tensor]) -> Tensor:
+    """``F.conv2d(x, weight, bias, padding=k // 2)`` for an odd ``k x k``
+    kernel (stride 1, no dilation or groups), to float rounding.
+
+    Each image's cells go through all ``k * k`` taps in one matrix product
+    (``(k k O, C) @ (C, w)`` per row, on any view with unit column stride:
+    no copy of ``x``); each tap's ``(O, h, w)`` response, zero-padded, is
+    then summed at its shift. Cheap where ``O`` is small, as the offsets'
+    two channels.
+    """
+    out_channels, _, k, k2 = weight.shape
+    if k != k2 or k % 2 == 0:
+        raise ValueError(f'conv_by_taps needs an odd square kernel, got '
+                         f'{k} x {k2}')
+    b, _, h, w = x.shape
+    taps = weight.permute(2, 3, 0, 1).reshape(k * k * out_channels, -1)
+    # (h, k k O, w) per image: the rows of one image are the matmul batch
+    responses = torch.stack([torch.matmul(taps, image.transpose(0, 1))
+                             for image in x])
+    responses = responses.view(b, h, k * k, out_channels, w).permute(
+        0, 2, 3, 1, 4)
+    p = k // 2
+    responses = F.pad(responses, (p, p, p, p))
+    out = responses[:, 0, :, :h, :w]
+    for dy in range(k):
+        for dx in range(k):
+            if dy or dx:
+                out = out + responses[:, dy * k + dx, :, dy:dy + h,
+                                      dx:dx + w]
+    return out if bias is None else out + bias.view(1, -1, 1, 1)
 
 
 @MODELS.register_module()
