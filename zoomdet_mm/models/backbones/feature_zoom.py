@@ -61,7 +61,7 @@ class FeatureOffsets(BaseModule):
     its taps with the level, then the taps' shifted sums. A convolution
     to two channels is a poor fit for oneDNN's CPU kernels: on a
     ResNet-50's C3 at 800 x 1333 (512 x 100 x 167 cells, a view of the
-    padded level) it took 31 ms there, against 4 ms this way.
+    padded level) it took 25-31 ms there, against 3.3 ms this way.
 
     Args:
         in_channels: channels of the feature level it reads.
