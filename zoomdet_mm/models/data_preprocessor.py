@@ -885,7 +885,7 @@ def _footprint_range(image: Tensor, size: Shape) -> Tensor:
         image = image if image.is_floating_point() else image.float()
         return (F.adaptive_max_pool2d(image, size)
                 + F.adaptive_max_pool2d(-image, size))
-    c, kh, kw = image.shape[1], hs // h, ws // w
+    kh, kw = hs // h, ws // w
     rows = image.unflatten(2, (h, kh))  # a view, even of a padded batch
     high = rows.amax(dim=3).unflatten(3, (w, kw)).amax(dim=4)
     low = rows.amin(dim=3).unflatten(3, (w, kw)).amin(dim=4)
