@@ -361,7 +361,7 @@ def test_area_downsample_is_the_footprint_mean(source, size):
     """The area input: each pixel the mean of the source pixels of its
     footprint (brute force where the reduction is an integer, the adaptive
     pooling's windows where it is not)."""
-    from zoomdet_mm.models.data_preprocessor import _area_downsample
+    from zoomdet_mm.models.data_preprocessors.zoomdet import _area_downsample
     gen = torch.Generator().manual_seed(0)
     image = torch.rand(1, 3, *source, generator=gen, dtype=torch.float64)
     out = _area_downsample(image, size)
@@ -388,7 +388,7 @@ def test_footprint_range_is_max_minus_min(source, size, padded):
     the area input's footprints (brute force where the reduction is an
     integer, the adaptive pooling's windows where it is not), also on the
     valid part of a padded batch (a strided view)."""
-    from zoomdet_mm.models.data_preprocessor import _footprint_range
+    from zoomdet_mm.models.data_preprocessors.zoomdet import _footprint_range
     gen = torch.Generator().manual_seed(0)
     batch = torch.rand(1, 3, source[0] + 5 * padded, source[1] + 7 * padded,
                        generator=gen, dtype=torch.float64)

@@ -22,7 +22,7 @@ from mmdet.utils import register_all_modules
 from tiny_configs import tiny_detector_cfg, tiny_model
 from zoomdet_mm.engine.box_warp import grid_bound_modules
 from zoomdet_mm.models import FoveaRoIHead, FoveaRPNHead
-from zoomdet_mm.models.uniform_canvas import to_uniform_boxes, to_zoomed_boxes
+from zoomdet_mm.models.utils.uniform_canvas import to_uniform_boxes, to_zoomed_boxes
 from zoomdet_mm.structures import ZoomGrid, attraction
 
 H, W = 64, 96          # zoomed (= uniform) canvas

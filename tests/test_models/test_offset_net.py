@@ -120,7 +120,7 @@ def _non_zero(net):
 
 
 def test_gaussian_blur_matches_a_brute_force_reference():
-    from zoomdet_mm.models.offset_net import gaussian_blur
+    from zoomdet_mm.models.zoom_generators.offset_net import gaussian_blur
     torch.manual_seed(0)
     field = torch.randn(2, 2, 9, 13, dtype=torch.float64)
     sigma = 1.3

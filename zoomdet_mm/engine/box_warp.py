@@ -23,7 +23,7 @@ import torch.nn as nn
 from torch.utils.hooks import RemovableHandle
 
 from ..models import FeatureZoomBackbone, ZoomDetDataPreprocessor
-from ..models.grid_binding import Binding, GridBindingMixin
+from ..models.utils.grid_binding import Binding, GridBindingMixin
 
 _HANDLE = '_zoomdet_box_warp_handle'
 _PRE_HANDLE = '_zoomdet_feature_grid_handle'

@@ -30,8 +30,8 @@ from mmengine.model import BaseModule
 from mmengine.registry import DefaultScope
 from torch import Tensor
 
-from ..data_preprocessor import zoom_random_stream
-from ..grid_binding import FeatureZoomRequest, GridBindingMixin
+from ..data_preprocessors.zoomdet import zoom_random_stream
+from ..utils.grid_binding import FeatureZoomRequest, GridBindingMixin
 from ..zoom_generators import OffsetFieldGenerator
 from .lzu import level_strides, wrap_plain_keys
 

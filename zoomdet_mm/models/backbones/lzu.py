@@ -24,7 +24,7 @@ from mmengine.model import BaseModule
 from torch import Tensor
 
 from ...structures import ZoomGrid
-from ..grid_binding import GridBindingMixin
+from ..utils.grid_binding import GridBindingMixin
 
 NO_GRIDS = (
     'LZUBackbone unzooms its features by each image\'s zoom grid, but no '

@@ -26,7 +26,7 @@ corners mapped by ``u`` (then ordered ``x1 <= x2``, ``y1 <= y2``, clipped
 to the uniform canvas) before the score-factor, size filter and NMS, so
 the predictions come out in the uniform canvas, as LZU's do.
 
-The map ``u`` and that prediction step are ``models.uniform_canvas``'s,
+The map ``u`` and that prediction step are ``models.utils.uniform_canvas``'s,
 shared with Faster R-CNN's ``FoveaRPNHead`` and ``FoveaRoIHead``.
 
 With a uniform grid (zero offsets, source == canvas) ``u`` is the identity
@@ -43,8 +43,8 @@ from mmdet.utils import InstanceList, OptInstanceList, reduce_mean
 from torch import Tensor
 
 from ...structures import ZoomGrid
-from ..grid_binding import GridBindingMixin
-from ..uniform_canvas import (UniformPredictionMixin, boxes_to_uniform,
+from ..utils.grid_binding import GridBindingMixin
+from ..utils.uniform_canvas import (UniformPredictionMixin, boxes_to_uniform,
                               no_grids_message, to_uniform_boxes,
                               to_uniform_points)
 
@@ -61,7 +61,7 @@ class FoveaFCOSHead(GridBindingMixin, UniformPredictionMixin, FCOSHead):
     box_space='uniform', zoom_generator=...)``, a plain backbone and the
     ``BoxWarpHook``; same arguments as ``FCOSHead``. The grids are bound
     to it as to ``LZUBackbone`` (``bind_grids`` / ``hold_grids``, see
-    ``models.grid_binding``); run with nothing bound it raises.
+    ``models.utils.grid_binding``); run with nothing bound it raises.
     """
 
     _grid_user = _GRID_USER

@@ -8,7 +8,7 @@ image's real zoom ``g`` (its data sample's ``zoom_feature_grid``: zoomed
 canvas pixel -> source pixel) and the uniform scale ``s = canvas / source``
 per axis, a zoomed canvas point ``p`` lies at
 ``u(p) = g.points_to_source(0, p) * s`` of the uniform canvas
-(``models.uniform_canvas``).
+(``models.utils.uniform_canvas``).
 
 Training: the anchors of every level are mapped by ``u`` (both corners,
 ordered) and mmdet's own assignment and sampling (``AnchorHead.get_targets``:
@@ -45,8 +45,8 @@ from mmdet.utils import InstanceList, OptInstanceList
 from torch import Tensor
 
 from ...structures import ZoomGrid
-from ..grid_binding import GridBindingMixin
-from ..uniform_canvas import (UniformPredictionMixin, boxes_to_uniform,
+from ..utils.grid_binding import GridBindingMixin
+from ..utils.uniform_canvas import (UniformPredictionMixin, boxes_to_uniform,
                               no_grids_message, not_decoded_message,
                               to_uniform_boxes)
 
@@ -72,7 +72,7 @@ class FoveaRPNHead(GridBindingMixin, UniformPredictionMixin, RPNHead):
             detector's last head).
 
     The grids are bound to it as to ``LZUBackbone`` (``bind_grids`` /
-    ``hold_grids``, see ``models.grid_binding``); a loss (or a
+    ``hold_grids``, see ``models.utils.grid_binding``); a loss (or a
     ``'uniform'`` prediction) run with nothing bound raises.
     """
 

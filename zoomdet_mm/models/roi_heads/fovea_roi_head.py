@@ -7,7 +7,7 @@ canvas (``ZoomDetDataPreprocessor(box_space='uniform')``). With each
 image's real zoom ``g`` (its data sample's ``zoom_feature_grid``) and the
 uniform scale ``s = canvas / source``, a zoomed canvas point ``p`` lies at
 ``u(p) = g.points_to_source(0, p) * s`` of the uniform canvas
-(``models.uniform_canvas``).
+(``models.utils.uniform_canvas``).
 
 The proposals arrive in the zoomed canvas (``FoveaRPNHead``'s default
 ``proposal_space='zoomed'``): that is where their features are pooled.
@@ -72,8 +72,8 @@ from mmengine.structures import InstanceData
 from torch import Tensor
 
 from ...structures import ZoomGrid
-from ..grid_binding import GridBindingMixin
-from ..uniform_canvas import (boxes_to_uniform, clip_boxes, no_grids_message,
+from ..utils.grid_binding import GridBindingMixin
+from ..utils.uniform_canvas import (boxes_to_uniform, clip_boxes, no_grids_message,
                               not_decoded_message, to_uniform_boxes,
                               to_zoomed_boxes)
 
@@ -93,7 +93,7 @@ class FoveaRoIHead(GridBindingMixin, StandardRoIHead):
     ``bbox_coder`` (``Shared2FCBBoxHead``, ...) and
     ``reg_decoded_bbox=True``. The grids are bound to it as to
     ``LZUBackbone`` (``bind_grids`` / ``hold_grids``, see
-    ``models.grid_binding``); run with nothing bound it raises.
+    ``models.utils.grid_binding``); run with nothing bound it raises.
 
     Each training ``SamplingResult`` has its ``pos_priors`` / ``neg_priors``
     in the zoomed canvas (what is pooled) and the mapped ones it was

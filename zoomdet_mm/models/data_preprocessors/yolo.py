@@ -61,9 +61,9 @@ from mmengine.registry import DefaultScope
 from mmengine.structures import InstanceData
 from torch import Tensor
 
-from ..structures import ZoomGrid
-from .data_preprocessor import ZoomDetDataPreprocessor
-from .grid_binding import FeatureZoomRequest
+from ...structures import ZoomGrid
+from .zoomdet import ZoomDetDataPreprocessor
+from ..utils.grid_binding import FeatureZoomRequest
 
 _NO_MMYOLO = (
     '{what} is a component for mmyolo detectors, but mmyolo is not '

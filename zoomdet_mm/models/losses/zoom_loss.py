@@ -7,7 +7,7 @@ import torch.nn as nn
 from mmdet.registry import MODELS
 from torch import Tensor
 
-from ..structures import zoom_loss
+from ...structures import zoom_loss
 
 #: Named ZoomLoss settings; ``ZoomLoss(preset=name)`` starts from one and
 #: explicit arguments override it.

@@ -19,8 +19,8 @@ from mmengine.model import BaseModel
 from mmengine.optim import OptimWrapper
 from torch import Tensor
 
-from .data_preprocessor import ZoomDetDataPreprocessor
-from .zoom_generators.kde import (PREVIOUS_BOXES_KEY, PREVIOUS_SCORES_KEY,
+from ..data_preprocessors import ZoomDetDataPreprocessor
+from ..zoom_generators.kde import (PREVIOUS_BOXES_KEY, PREVIOUS_SCORES_KEY,
                                   SALIENCY_KEY, TEST_SALIENCIES)
 
 #: What pass 1 may zoom on (a sample's ``zoom_test_saliency``).

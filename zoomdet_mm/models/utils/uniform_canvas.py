@@ -7,7 +7,7 @@ With ``ZoomDetDataPreprocessor(box_space='uniform')`` and a plain backbone
 the image is zoomed and the features stay zoomed, while the GT and the
 predictions live in the uniform canvas. Each data sample carries its
 ``zoom_feature_grid`` ``g`` (zoomed canvas pixel -> source pixel), bound to
-the heads for each forward (``models.grid_binding``); with the uniform scale
+the heads for each forward (``models.utils.grid_binding``); with the uniform scale
 ``s = canvas / source`` per axis, a zoomed canvas point ``p`` lies at
 ``u(p) = g.points_to_source(0, p) * s`` of the uniform canvas. ``u`` is
 differentiable in the points and in the grid (where it carries a graph:
@@ -24,7 +24,7 @@ from mmdet.structures.bbox import get_box_tensor
 from mmengine.structures import InstanceData
 from torch import Tensor
 
-from ..structures import ZoomGrid
+from ...structures import ZoomGrid
 
 
 def no_grids_message(name: str, what: str) -> str:

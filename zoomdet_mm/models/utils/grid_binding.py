@@ -14,8 +14,8 @@ from typing import Any, Callable, List, Optional, Sequence, Tuple, Union
 
 from torch import Tensor
 
-from ..structures import ZoomGrid
-from .zoom_generators import ZoomLayout
+from ...structures import ZoomGrid
+from ..zoom_generators import ZoomLayout
 
 
 @dataclass(frozen=True)

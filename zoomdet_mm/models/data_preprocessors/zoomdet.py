@@ -19,9 +19,9 @@ from mmdet.structures.mask import BitmapMasks, PolygonMasks
 from mmengine.structures import InstanceData
 from torch import Tensor
 
-from ..structures import ZoomGrid, original_box_ratios
-from .grid_binding import FeatureZoomRequest
-from .zoom_generators import ZoomLayout
+from ...structures import ZoomGrid, original_box_ratios
+from ..utils.grid_binding import FeatureZoomRequest
+from ..zoom_generators import ZoomLayout
 
 Shape = Tuple[int, int]
 
