@@ -1,7 +1,7 @@
 # RetinaNet R50-FPN with ZoomDet on DIOR: the uniform config plus the zoom
 # of ../uav/_base_/zoomdet.py (OffsetNet from ImageNet ResNet-18 weights;
 # the 'authors' zoom loss preset, the code behind the paper's tables), with
-# zoom ratios (ZR_s/m/l) beside COCO AP. Not a row of the paper (Table 6
+# zoom ratios (ZR_s/m/l) beside COCO AP. Not a row of the paper (Table 5
 # runs Faster R-CNN and YOLOv8 on DIOR).
 _base_ = ['./retinanet_r50_fpn_uniform_4xb2-24e_dior.py',
           '../uav/_base_/zoomdet.py']

@@ -6,7 +6,7 @@
 #   ResNet-50 starts from torchvision://resnet50; fetched when training
 #   initialises the weights, never when the config is parsed or built.
 # - the 'authors' zoom loss preset (alpha 8, beta 3, eps 2, mean over small
-#   boxes, weight 0.1; zoomdet_mm/models/zoom_loss.py): the released code,
+#   boxes, weight 0.1; zoomdet_mm/models/losses/zoom_loss.py): the released code,
 #   which the authors also ran on COCO. preset='paper' is eq. 10 as written
 #   (a sum over every box, weight 1).
 _base_ = 'mmdet::faster_rcnn/faster-rcnn_r50_fpn_1x_coco.py'

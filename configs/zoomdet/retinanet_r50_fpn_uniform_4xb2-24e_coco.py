@@ -1,5 +1,5 @@
 # RetinaNet R50-FPN on COCO 2017 (train2017 / val2017), the paper's COCO
-# setting: Table 5, row "COCO / Uniform" (39.0 AP), the uniform twin of
+# setting: Table 4, row "COCO / Uniform" (39.0 AP), the uniform twin of
 # retinanet_r50_fpn_zoomdet_4xb2-24e_coco.py. The paper names RetinaNet for
 # this table and trains every model "for 24 epochs, SGD lr 0.01, momentum
 # 0.9, weight decay 1e-4, on four GPUs" with an 800 x 1333 window (sec.

@@ -1,5 +1,5 @@
 # RetinaNet R50-FPN with ZoomDet on COCO 2017, the paper's COCO setting
-# (Table 5, row "COCO / ZoomDet": 39.5 AP, ZR_s 1.15): the uniform config
+# (Table 4, row "COCO / ZoomDet": 39.5 AP, ZR_s 1.15): the uniform config
 # beside it (24 epochs, 800 x 1333, lr 0.01 for 4 x 2 images) plus the zoom
 # of ../uav/_base_/zoomdet.py (OffsetNet from ImageNet ResNet-18 weights;
 # the 'authors' zoom loss preset, the released code), with zoom ratios

@@ -1,5 +1,5 @@
-"""The paper's natural-scene (Argoverse-HD, COCO: Table 5) and remote-sensing
-(DIOR: Table 6) configs: each builds its detector without fetching weights,
+"""The paper's natural-scene (Argoverse-HD, COCO: Table 4) and remote-sensing
+(DIOR: Table 5) configs: each builds its detector without fetching weights,
 follows the setting its header names, and its _zoomdet_ twin is the uniform
 config plus the zoom."""
 import functools
@@ -154,7 +154,7 @@ def assert_evaluators(cfg: Config, path: str, ann_file: str) -> None:
 
 @pytest.mark.parametrize('path', ARGOVERSE)
 def test_argoverse_follows_the_authors_setting(path):
-    """Table 5 (Argo): RetinaNet as FOVEA and LZU, the authors' released
+    """Table 4 (Argo): RetinaNet as FOVEA and LZU, the authors' released
     setting: COCO RetinaNet fine-tuned 12 epochs on a 960 x 600 canvas."""
     cfg = load(path)
     assert_schedule(cfg, 12, [8, 11])
@@ -173,7 +173,7 @@ def test_argoverse_follows_the_authors_setting(path):
 
 @pytest.mark.parametrize('path', COCO)
 def test_coco_follows_the_paper_setting(path):
-    """Table 5 (COCO): RetinaNet, the paper's 24 epochs at lr 0.01 on four
+    """Table 4 (COCO): RetinaNet, the paper's 24 epochs at lr 0.01 on four
     GPUs, 800 x 1333."""
     cfg = load(path)
     assert_schedule(cfg, 24, [16, 22])
@@ -186,7 +186,7 @@ def test_coco_follows_the_paper_setting(path):
 
 @pytest.mark.parametrize('path', DIOR)
 def test_dior_follows_the_uav_setting(path):
-    """Table 6: "the training setting and hyperparameters are the same" as
+    """Table 5: "the training setting and hyperparameters are the same" as
     the UAV experiments; trained on trainval, evaluated on test."""
     cfg = load(path)
     assert_schedule(cfg, 24, [16, 22])

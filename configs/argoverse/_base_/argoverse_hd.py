@@ -1,5 +1,5 @@
 # Argoverse-HD (Li et al., ECCV 2020; frames of Argoverse 1.1, Chang et al.,
-# CVPR 2019), the paper's autonomous-driving set (Table 5, "Argo"): 1920 x
+# CVPR 2019), the paper's autonomous-driving set (Table 4, "Argo"): 1920 x
 # 1200 front-camera frames, 8 classes, trained on train, evaluated on val
 # (the test split has no released annotations). Under data_root, as
 # released (Argoverse-HD.zip unzipped beside Argoverse 1.1):
@@ -92,7 +92,7 @@ val_dataloader = dict(
         pipeline=test_pipeline,
         backend_args=backend_args))
 test_dataloader = val_dataloader
-# COCO's AP (Table 5 reports AP, AP50, AP75, APs/m/l)
+# COCO's AP (Table 4 reports AP, AP50, AP75, APs/m/l)
 val_evaluator = [dict(type='CocoMetric', metric='bbox',
                       ann_file=data_root + 'Argoverse-HD/annotations/val.json',
                       backend_args=backend_args)]

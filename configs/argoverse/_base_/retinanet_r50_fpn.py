@@ -1,5 +1,5 @@
 # RetinaNet R50-FPN (mmdet's model), the detector of the paper's Argoverse
-# table (Table 5: "Following these works [FOVEA, LZU], RetinaNet is
+# table (Table 4: "Following these works [FOVEA, LZU], RetinaNet is
 # employed"), with Argoverse-HD's 8 classes, fine-tuned from mmdet's COCO
 # RetinaNet R50-FPN 1x as the authors' released config (load_from); the
 # COCO head's 80-class classifier does not fit the 8 classes and stays at

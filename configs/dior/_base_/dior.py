@@ -1,4 +1,4 @@
-# DIOR (Li et al., ISPRS J. 2020), the paper's remote-sensing set (Table 6):
+# DIOR (Li et al., ISPRS J. 2020), the paper's remote-sensing set (Table 5):
 # 23,463 images of 800 x 800, 20 classes; trained on trainval (5,862 train +
 # 5,863 val images), evaluated on test (11,738 images), as the paper does.
 # The setting is the UAV one ("the training setting and hyperparameters
@@ -24,7 +24,7 @@ val_dataloader = dict(dataset=dict(
     type='DIORDataset', data_root=data_root,
     ann_file='annotations/test.json', data_prefix=dict(img='')))
 test_dataloader = val_dataloader
-# COCO's AP (Table 6 reports AP, AP50, APs/m/l)
+# COCO's AP (Table 5 reports AP, AP50, APs/m/l)
 val_evaluator = [dict(type='CocoMetric', metric='bbox',
                       ann_file=data_root + 'annotations/test.json')]
 test_evaluator = val_evaluator

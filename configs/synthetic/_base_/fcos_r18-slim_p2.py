@@ -3,13 +3,9 @@
 # width ResNet-18 (16-32-64 channels, strides 4-8-16, random init) with a
 # stride-4 FPN level, because objects of 1-6 canvas pixels vanish by
 # stride 8. Width 32 in the neck and head keeps the stride-4 head cheap.
-# norm_on_bbox=False: FCOS's exp() distances, not mmdet's default clamp at
-# 0 of stride-normalised ones. The clamp has no gradient below 0, and once
-# a noisy start (random warps, a moving zoom field) pushes the distances of
-# the positives there, they stay dead: the box regression stops (GIoU loss
-# stuck near 0.63 where uniform reaches 0.23; 25 % of the pre-clamp
-# distances <= 0 against 0.2 % for uniform) and AP falls to 2-3. The
-# random-warp control scored AP 2.3 on val with the clamp, 23.3 with exp.
+# norm_on_bbox=False: FCOS's exp() distances; mmdet's default clamp at 0 has
+# no gradient below 0, where a noisy start (random warps, a moving zoom
+# field) leaves the box regression dead (docs/notes/).
 model = dict(
     type='FCOS',
     data_preprocessor=dict(

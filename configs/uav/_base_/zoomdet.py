@@ -12,7 +12,7 @@
 #   model.data_preprocessor.offset_net.init_cfg.checkpoint=/path/r18.pth
 # - zoom loss: the 'authors' preset (alpha 8, beta 3, eps 2, mean over the
 #   small boxes, weight 0.1; ZOOM_LOSS_PRESETS in zoomdet_mm/models/
-#   zoom_loss.py): the released code that produced the paper's UAV tables.
+#   losses/zoom_loss.py): the released code that produced the paper's UAV tables.
 #   The 'paper' preset (eq. 10 as written: a sum over every box, weight 1)
 #   grows with the box count; VisDrone has about 50 boxes per image.
 custom_hooks = [dict(type='BoxWarpHook')]
