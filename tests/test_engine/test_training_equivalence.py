@@ -1,4 +1,4 @@
-"""Zero offsets train like the plain detector (ARCHITECTURE.md sec. 4).
+"""Zero offsets train like the plain detector (docs/design.md sec. 4).
 
 With a fresh OffsetNet (its last conv starts at zero, so its offsets are
 zero: the uniform grid), the source the size of the canvas (the tiny

@@ -1,4 +1,4 @@
-"""The core imports torch only (ARCHITECTURE.md sec. 3)."""
+"""The core imports torch only (docs/design.md sec. 3)."""
 import ast
 import os.path as osp
 import sys
