@@ -1,17 +1,8 @@
 # The paper's schedule (sec. 4.1): 24 epochs, SGD lr 0.01, momentum 0.9,
-# weight decay 1e-4, lr x 0.1 after epochs 16 and 22 (mmdet's 2x steps),
-# after mmdet's usual 500-iteration linear warm-up.
-#
-# lr 0.01 is for 8 images per iteration: 4 GPUs (the paper's) x 2 images
-# (train_dataloader.batch_size = 2, uav_data.py; hence "4xb2" in the config
-# names). The paper gives only "lr 0.01 on four GPUs"; 2 images per GPU is
-# how mmdet's linear rule (lr 0.02 per 16 images) reads it, and what the
-# authors' released configs set (batch_size=2, auto_scale_lr
-# base_batch_size=8). On another number of GPUs pass --auto-scale-lr to
-# mmdet's tools/train.py: lr x (GPUs x batch_size) / 8. 4 images per GPU
-# at the same linear rule:
-#   --cfg-options train_dataloader.batch_size=4 optim_wrapper.optimizer.lr=0.02
-# (or train_dataloader.batch_size=4 with --auto-scale-lr).
+# weight decay 1e-4, lr x 0.1 after epochs 16 and 22, mmdet's warm-up.
+# lr 0.01 is for 8 images per iteration, 4 GPUs x 2 ("4xb2"): how mmdet's
+# linear rule reads the paper's "four GPUs" and what the authors' configs
+# set. Other GPU or batch counts: --auto-scale-lr (../README.md).
 train_cfg = dict(type='EpochBasedTrainLoop', max_epochs=24, val_interval=1)
 val_cfg = dict(type='ValLoop')
 test_cfg = dict(type='TestLoop')
