@@ -1,4 +1,4 @@
-# ZoomDet-rb (paper sec. 4.6, Table 7) on the synthetic drone benchmark:
+# ZoomDet-rb (paper sec. 4.3, Table 7) on the synthetic drone benchmark:
 # ZoomDet's first settings, with the zoom moved from the pixels to the
 # features. The preprocessor resizes the full frame uniformly onto the same
 # 512 x 384 canvas (zoom_on='features'); the detector's own backbone

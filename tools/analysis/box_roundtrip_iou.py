@@ -1,4 +1,4 @@
-"""Round-trip IoU of GT boxes through a ZoomDet model's zoom (paper Fig. 9).
+"""Round-trip IoU of GT boxes through a ZoomDet model's zoom (paper Fig. 5).
 
 For each image of a dataset split (through the config's test pipeline),
 the model's data preprocessor (its OffsetNet) gives the zoom; each GT box

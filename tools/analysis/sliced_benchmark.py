@@ -1,4 +1,4 @@
-"""Table 4 on the synthetic benchmark: does the zoom add to sliced inference?
+"""Does the zoom add to sliced inference (the paper's Table 3 question)?
 
 Reads a folder written by ``tools/synthetic_benchmark.py`` (each finished
 run is ``<row>_seed<k>/`` with ``result.json``, its config dump ``*.py``

@@ -2,7 +2,7 @@
 
 Builds the uniform detector of a config and its zoom twin with the same
 weights where they share them, feeds both the same image, and prints
-parameters, FLOPs and latency (paper Table 8) and a training-step time.
+parameters, FLOPs and latency (paper Table 7) and a training-step time.
 Several configs of the same detector (e.g. ZoomDet and ZoomDet-rb) are
 measured against the one uniform detector in the same run, interleaved.
 FLOPs come from mmengine's counter: the detector's forward on the canvas,

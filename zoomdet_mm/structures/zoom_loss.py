@@ -11,7 +11,7 @@ def zoom_loss(magnification: Tensor, alpha: float = 2.0, beta: float = 2.0,
 
     Zero once a box is magnified ``alpha`` times (``m >= alpha``, relative to
     the uniform resize), growing as ``m`` falls. The paper's best values
-    (Fig. 7) are ``alpha = 2, beta = 2``, summed over boxes (eq. 10). The
+    (Fig. 4) are ``alpha = 2, beta = 2``, summed over boxes (eq. 10). The
     authors' released code uses ``log(10 / (m + 2)) ** 3``: ``alpha=8,
     eps=2, beta=3``, averaged over boxes. ``ZoomLoss``'s presets
     (``ZOOM_LOSS_PRESETS`` in ``zoomdet_mm.models``) name both.

@@ -1,4 +1,4 @@
-# ZoomDet-rb (paper sec. 4.6, Table 7: "the backbone is reused for OffsetNet
+# ZoomDet-rb (paper sec. 4.3, Table 7: "the backbone is reused for OffsetNet
 # backbone") for the UAV configs: no stand-alone OffsetNet; the image is
 # resized uniformly (zoom_on='features') and the detector's own ResNet-50
 # predicts the offsets from its C3 level (512 channels, stride 8: the depth

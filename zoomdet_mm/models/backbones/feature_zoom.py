@@ -1,4 +1,4 @@
-"""ZoomDet-rb (paper sec. 4.6, Table 8): the detector's own backbone
+"""ZoomDet-rb (paper sec. 4.3, Table 7): the detector's own backbone
 predicts the offsets, and the zoom acts on its features, not on pixels.
 
 The preprocessor (``zoom_on='features'``) resizes each image uniformly onto

@@ -14,7 +14,7 @@ from ...structures import zoom_loss
 #:
 #: ``'paper'``: eq. 10 as written, a *sum* over the GT boxes of the batch of
 #: ``max(log((alpha + eps) / (m + eps)), 0) ** beta`` with the best values of
-#: the ablation (Fig. 7, alpha = beta = 2), every box, ``L = L_det + L_zoom``
+#: the ablation (Fig. 4, alpha = beta = 2), every box, ``L = L_det + L_zoom``
 #: (weight 1). The sum grows with the number of boxes: on dense UAV images
 #: (VisDrone has about 50 GT per image) it outweighs the detection loss many
 #: times at the uniform start (0.47 per box at ``m = 1``).

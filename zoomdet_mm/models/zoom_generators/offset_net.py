@@ -36,7 +36,7 @@ class OffsetNet(BaseModule):
     Args:
         depth: ResNet depth, one of mmdet ResNet's (18, 34, 50, 101, 152).
         out_stride: output resolution, 8 (the paper's default) or 4, 2, 1
-            through a light upsampling head (paper Table 7): per halving, a
+            through a light upsampling head (paper Table 6): per halving, a
             bilinear 2x upsample and a 3x3 conv-BN-ReLU, fused with
             ``layer1``'s features at stride 4.
         in_channels: input image channels.
