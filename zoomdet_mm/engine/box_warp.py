@@ -4,7 +4,7 @@ mmengine calls ``after_val_iter`` only after ``evaluator.process`` and has
 no hook point between a detector's losses and ``parse_losses``, so the
 outputs are fixed by a PyTorch forward hook on the detector itself: it sees
 the loss dict and the predictions before anyone else, through DDP and TTA
-wrappers alike (ARCHITECTURE.md sec. 2).
+wrappers alike (docs/design.md sec. 2).
 
 LZU (``box_space='uniform'``) adds a forward *pre*-hook: it binds each data
 sample's ``zoom_feature_grid`` to every ``LZUBackbone`` of the detector for

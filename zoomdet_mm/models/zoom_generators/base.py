@@ -1,5 +1,5 @@
 """The zoom generator interface: a registered module that makes the batch's
-``ZoomGrid`` (ARCHITECTURE.md sec. 5)."""
+``ZoomGrid`` (docs/design.md sec. 5)."""
 import math
 from dataclasses import dataclass
 from typing import Callable, List, Optional, Sequence, Tuple
