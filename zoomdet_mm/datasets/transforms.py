@@ -25,9 +25,9 @@ class ZoomResize(Resize):
 
     The source is handed on channel-planar: ``results['img']`` is still an
     ``(h, w, C)`` array, a view of ``(C, h, w)`` memory
-    (``channel_planar``), which ``PackDetInputs`` packs without copying.
-    Its transposition of a contiguous frame took 2.7 ms of 4.1 per
-    1536 x 1152 frame here, against 0.4 ms for the split into planes.
+    (``channel_planar``), which ``PackDetInputs`` packs without copying:
+    transposing a large contiguous source would be most of the pipeline's
+    time.
     Transforms after this one see the same pixels; OpenCV copies such a
     view to its own layout where it needs to.
 

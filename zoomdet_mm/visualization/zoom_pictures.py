@@ -28,7 +28,7 @@ def colorize(values, vmax: Optional[float] = None,
     values = values.detach().cpu().numpy() if isinstance(
         values, torch.Tensor) else np.asarray(values)
     top = float(values.max()) if vmax is None else vmax
-    # ``values - 0.0`` is exact, so vmin=0 keeps the old mapping bit for bit
+    # ``values - 0.0`` is exact: the default vmin=0 maps as ``values / top``
     scaled = np.clip((values - vmin) / max(top - vmin, 1e-12), 0, 1)
     return cv2.applyColorMap((255 * scaled).astype(np.uint8),
                              cv2.COLORMAP_INFERNO)

@@ -58,10 +58,9 @@ class FeatureOffsets(BaseModule):
     ``downsample`` is the level's stride).
 
     The convolution runs as ``conv_by_taps``: one matrix product of all
-    its taps with the level, then the taps' shifted sums. A convolution
-    to two channels is a poor fit for oneDNN's CPU kernels: on a
-    ResNet-50's C3 at 800 x 1333 (512 x 100 x 167 cells, a view of the
-    padded level) it took 25-31 ms there, against 3.3 ms this way.
+    its taps with the level, then the taps' shifted sums, because a
+    convolution to two channels is a poor fit for oneDNN's CPU kernels
+    (docs/notes/2026-12-17-zoomdet-rb-conv-by-taps.md).
 
     Args:
         in_channels: channels of the feature level it reads.
@@ -177,9 +176,8 @@ class FeatureZoomBackbone(GridBindingMixin, BaseModule):
             through the offset level. False (default) detaches that level's
             input to the convolution: the detection loss trains the
             backbone through the features alone, and the offsets' losses
-            train the convolution only. True let the zoom loss reshape the
-            detector's own features on the synthetic benchmark (val AP 5.2
-            against 17.9 detached, seed 0).
+            train the convolution only, because True lets the zoom loss
+            reshape the detector's own features (docs/zoomdet-rb.md).
         strides: canvas pixels per cell of each returned level; ``None``:
             inferred from each forward (``infer_stride``).
         init_cfg: of the wrapper itself (leave it None and give the inner

@@ -51,9 +51,7 @@ class OffsetNet(BaseModule):
             1 for a saliency map (``SaliencyGenerator``: the same trunk).
         channels_last: run the network on channels-last activations, the
             memory layout in which oneDNN's CPU convolutions of a narrow
-            network are fastest (``base_channels=16`` at 256 x 192: the
-            forward 1.8x, forward and backward 1.3x faster). The output is
-            contiguous either way.
+            network are fastest. The output is contiguous either way.
         smoothing: standard deviation, in output cells, of a Gaussian blur
             of the offsets (0: none). It sets how smooth the field is
             independently of how fine the input is: a field that varies
