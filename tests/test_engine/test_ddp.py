@@ -249,7 +249,7 @@ def union_gap(ddp_run) -> dict:
 
 def test_union_batch_gap_is_measured(ddp_run, capsys):
     """Not an equality (see the module docstring): the gap is printed for
-    the README, and must be finite."""
+    docs/usage.md, and must be finite."""
     gap = union_gap(ddp_run)
     with capsys.disabled():
         print(f'\nDDP vs union-batch gradient, relative L2 gap: {gap}')

@@ -137,7 +137,7 @@ def test_nearest_boxes_snap_to_the_pixel_lattice(kind, tiny_coco, tmp_path,
     """box_transform='nearest' (the paper's) at zero offsets: each GT corner
     snaps to the nearest canvas pixel corner, so off-lattice boxes move by
     up to half a pixel and the losses differ a little; the differences
-    are printed (README)."""
+    are printed (docs/usage.md)."""
     result = nearest_vs_plain(kind, tiny_coco, str(tmp_path))
     with capsys.disabled():
         print(f'\n{kind} nearest vs plain at 0.8x: {result}')
