@@ -17,7 +17,7 @@ from ..models import ZoomDetDataPreprocessor
 #: The environment that decides how a CPU process allocates memory:
 #: glibc's malloc tunables and a preloaded allocator (jemalloc, tcmalloc).
 #: A large-canvas training step can take twice as long under glibc's
-#: defaults (see the README's analysis tools), so timings record them.
+#: defaults (docs/cost.md), so timings record them.
 ALLOCATOR_VARIABLES = ('MALLOC_MMAP_THRESHOLD_', 'MALLOC_TRIM_THRESHOLD_',
                        'MALLOC_TOP_PAD_', 'MALLOC_ARENA_MAX', 'LD_PRELOAD')
 
