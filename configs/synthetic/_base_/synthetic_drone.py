@@ -14,8 +14,8 @@ canvas_scale = (512, 384)  # (w, h) of mmdet's Resize: the detector input
 source_scale = (1536, 1152)  # the full frame, kept for the zoom to sample
 
 # The pipelines of ../../_base_/zoom_pipelines.py, spelled out: inheriting
-# it would reorder this config's keys, and the benchmark keys its cached
-# runs on the config's text.
+# it would add its hires_* keys, and the benchmark keys its cached runs on
+# the config's text.
 train_pipeline = [
     dict(type='LoadImageFromFile', backend_args=backend_args),
     dict(type='LoadAnnotations', with_bbox=True),
