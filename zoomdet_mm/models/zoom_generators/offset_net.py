@@ -36,7 +36,7 @@ class OffsetNet(BaseModule):
     Args:
         depth: ResNet depth, one of mmdet ResNet's (18, 34, 50, 101, 152).
         out_stride: output resolution, 8 (the paper's default) or 4, 2, 1
-            through a light upsampling head (paper Table 7): per halving, a
+            through a light upsampling head (paper Table 6): per halving, a
             bilinear 2x upsample and a 3x3 conv-BN-ReLU, fused with
             ``layer1``'s features at stride 4.
         in_channels: input image channels.
@@ -51,9 +51,7 @@ class OffsetNet(BaseModule):
             1 for a saliency map (``SaliencyGenerator``: the same trunk).
         channels_last: run the network on channels-last activations, the
             memory layout in which oneDNN's CPU convolutions of a narrow
-            network are fastest (``base_channels=16`` at 256 x 192: the
-            forward 1.8x, forward and backward 1.3x faster). The output is
-            contiguous either way.
+            network are fastest. The output is contiguous either way.
         smoothing: standard deviation, in output cells, of a Gaussian blur
             of the offsets (0: none). It sets how smooth the field is
             independently of how fine the input is: a field that varies
