@@ -4,6 +4,7 @@ import pytest
 import torch
 
 from zoomdet_mm.structures import ZoomGrid
+from zoomdet_mm.structures.box_transforms import invert_bilinear
 from zoomdet_mm.structures.grid_search import (BoundsPyramid,
                                                SeparableLattice,
                                                lattice_search)
@@ -71,7 +72,7 @@ def test_exact_inverse_equals_the_bilinear_one():
         torch.tensor([[0., 0.], [400., 300.], [0., 300.], [-3., 150.]])])
     fast = grid.points_to_zoomed(0, points, mode='exact')
     corner = grid.nearest_corner(0, points)
-    slow = grid._invert_bilinear(0, points, corner, corner.float())
+    slow = invert_bilinear(grid, 0, points, corner, corner.float())
     torch.testing.assert_close(fast, slow, atol=1e-4, rtol=0)
     # beyond the source (a fifth of the random points) the nearest corner
     # is kept; inside, the inverse is sub-pixel

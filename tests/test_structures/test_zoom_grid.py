@@ -457,7 +457,7 @@ def test_split_grid_sample_is_grid_sample(gen, channels, rows, threads):
     """One image's sampling split across threads (channel groups, or row
     chunks sampling the same input) gives grid_sample's values and
     gradients."""
-    from zoomdet_mm.structures.zoom_grid import _grid_sample
+    from zoomdet_mm.structures.resampling import threaded_grid_sample
     image = torch.rand(1, channels, 13, 17, generator=gen,
                        dtype=torch.float64, requires_grad=True)
     where = (torch.rand(1, rows, 9, 2, generator=gen, dtype=torch.float64)
@@ -470,7 +470,7 @@ def test_split_grid_sample_is_grid_sample(gen, channels, rows, threads):
     torch.set_num_threads(threads)
     try:
         outs = [fn(image, where, **kwargs)
-                for fn in (F.grid_sample, _grid_sample)]
+                for fn in (F.grid_sample, threaded_grid_sample)]
         grads = [torch.autograd.grad((out * weights).sum(), (image, where))
                  for out in outs]
     finally:

@@ -14,7 +14,7 @@ torch_cluster. Pruning is exact: a block's bounding box bounds the distance
 from a query to any of its points from below, and a real point seen so far
 bounds the nearest distance from above.
 """
-from typing import List, Optional, Tuple
+from typing import List, Optional, Tuple, Union
 
 import torch
 import torch.nn.functional as F
@@ -259,7 +259,11 @@ def increasing_lattice(xs: Tensor, ys: Tensor
     return None
 
 
-def lattice_search(points: Tensor):
+#: Either search structure: both answer ``nearest`` and ``covered``.
+Search = Union[BoundsPyramid, SeparableLattice]
+
+
+def lattice_search(points: Tensor) -> Search:
     """The search structure for ``(H, W, 2)`` mapped points: a
     ``SeparableLattice`` where the points are exactly separable and
     increasing along both axes, else a ``BoundsPyramid``."""
