@@ -100,9 +100,11 @@ def unwarp(grid: 'ZoomGrid', index: int, canvas: Tensor, mode: str,
     """``ZoomGrid.unwarp``: ``(N, C, h, w)`` maps on image ``index``'s
     valid canvas -> ``(N, C, H, W)`` on its source (or ``size``).
 
-    The preimage of every ``step``-th output pixel centre (both outermost
-    centres included) is found exactly (``points_to_zoomed(mode='exact')``)
-    and interpolated bilinearly in between.
+    Each output pixel centre takes the canvas value at its preimage under
+    the grid: ``points_to_zoomed(mode='exact')`` on a lattice of every
+    ``step``-th output pixel centre (both outermost centres included),
+    interpolated bilinearly in between. Source points the canvas does not
+    show take the nearest canvas pixel.
     """
     if mode not in ('bilinear', 'nearest'):
         raise ValueError(f"unwarp mode must be 'bilinear' or 'nearest', "
@@ -140,9 +142,11 @@ def zoom_features(grid: 'ZoomGrid', features: Tensor,
     """``ZoomGrid.zoom_features``: ``(B, C, H_f, W_f)`` features of the
     uniform canvas -> the same on the zoomed canvas.
 
-    The grid is sampled bilinearly at the cell centres (canvas pixels),
-    giving source points; each divided by its image's uniform scale is
-    where the cell reads the uniform features.
+    Cell ``(r, c)`` of image ``i`` has its centre at canvas point ``p = ((c
+    + 0.5) s, (r + 0.5) s)``; it takes the feature at the uniform canvas
+    position of the source point the grid sends ``p`` to, ``grid(p) *
+    canvas_i / source_i``, bilinearly (``grid(p)``: the bilinear
+    interpolation of the grid between pixel centres).
     """
     if features.ndim != 4 or features.shape[0] != len(grid):
         raise ValueError(f'features must be ({len(grid)}, C, H, W), got '
@@ -178,9 +182,13 @@ def unzoom_features(grid: 'ZoomGrid', features: Tensor, stride: float,
     """``ZoomGrid.unzoom_features``: ``(B, C, H_f, W_f)`` features of the
     zoomed canvas -> the same on the uniform canvas.
 
-    Where each cell reads is the exact inverse on the lattice of
-    ``ZoomGrid.uniform_inverse`` (cached on the grid, shared by all
-    levels), interpolated bilinearly to the cell centres.
+    Cell ``(r, c)`` of image ``i`` has its centre at canvas pixel ``((c +
+    0.5) s, (r + 0.5) s)`` of the *uniform* resize, which shows the source
+    point ``p`` there; it takes the feature at the zoomed canvas position
+    of ``p``, bilinearly. That position is the exact inverse
+    (``points_to_zoomed(mode='exact')``) on a lattice of every ``step``-th
+    canvas pixel (``ZoomGrid.uniform_inverse``: computed once per grid for
+    all levels), bilinear in between.
     """
     if features.ndim != 4 or features.shape[0] != len(grid):
         raise ValueError(f'features must be ({len(grid)}, C, H, W), got '

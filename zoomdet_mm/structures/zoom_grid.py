@@ -327,12 +327,8 @@ class ZoomGrid:
                size: Optional[Shape] = None, step: int = 4) -> Tensor:
         """Resampling of canvas images back onto image ``index``'s source
         (the inverse of ``warp``: predicted masks and segmentation maps).
-
-        Each output pixel centre takes the canvas value at its preimage
-        under the grid: ``points_to_zoomed(mode='exact')`` on a lattice of
-        every ``step``-th output pixel centre (both outermost centres
-        included), interpolated bilinearly in between. Source points the
-        canvas does not show take the nearest canvas pixel.
+        Each output pixel takes the canvas value at its preimage under the
+        grid (how: ``resampling.unwarp``).
 
         Args:
             index: the image of the batch.
@@ -353,14 +349,8 @@ class ZoomGrid:
         """Resample feature maps computed on the *uniform* resize onto the
         zoomed canvas (ZoomDet-rb's zoom), at one pyramid level: what the
         features of ``warp``'s canvas would be if features commuted with
-        the warp. ``unzoom_features`` goes the other way.
-
-        Cell ``(r, c)`` of image ``i`` has its centre at canvas point
-        ``p = ((c + 0.5) s, (r + 0.5) s)``; it takes the feature at the
-        uniform canvas position of the source point the grid sends ``p`` to,
-        ``grid(p) * canvas_i / source_i``, bilinearly (``grid(p)``: the
-        bilinear interpolation of the grid between pixel centres). A
-        uniform grid gives the features back (to float rounding).
+        the warp (how: ``resampling.zoom_features``). A uniform grid gives
+        the features back (to float rounding).
 
         Args:
             features: ``(B, C, H_f, W_f)`` features of the padded uniform
@@ -379,16 +369,10 @@ class ZoomGrid:
     def unzoom_features(self, features: Tensor, stride: float,
                         step: float = 8.0) -> Tensor:
         """Resample feature maps computed on the zoomed canvas back onto the
-        uniform layout (LZU's unzoom), at one pyramid level.
-
-        Cell ``(r, c)`` of image ``i`` has its centre at canvas pixel
-        ``((c + 0.5) s, (r + 0.5) s)`` of the *uniform* resize, which shows
-        the source point ``p`` there; it takes the feature at the zoomed
-        canvas position of ``p``, bilinearly. That position is the exact
-        inverse (``points_to_zoomed(mode='exact')``) on a lattice of every
-        ``step``-th canvas pixel, computed once per grid for all levels, and
-        bilinear in between: a uniform grid gives the features back (to
-        float rounding).
+        uniform layout (LZU's unzoom), at one pyramid level: each cell reads
+        the zoomed canvas where the uniform resize's source point is shown
+        (how: ``resampling.unzoom_features``). A uniform grid gives the
+        features back (to float rounding).
 
         Args:
             features: ``(B, C, H_f, W_f)`` features of the padded canvas
