@@ -45,17 +45,17 @@ Usage::
         --split trainval --out data/DIOR/annotations/trainval.json
 """
 import argparse
-import json
 import re
-import sys
 import xml.etree.ElementTree as ET
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Dict, List, Mapping, Optional, Sequence, Tuple
 
-from PIL import Image
-from tqdm import tqdm
+from zoomdet_mm.datasets.converters import (AnnotationFormatError,
+                                            ConversionSummary, coco_dict,
+                                            converter_parser, image_size,
+                                            progress, run_converter)
 
 CLASSES = ('airplane', 'airport', 'baseballfield', 'basketballcourt',
            'bridge', 'chimney', 'dam', 'expressway-service-area',
@@ -78,19 +78,10 @@ def class_key(name: str) -> str:
 CLASS_OF_KEY = {class_key(name): name for name in CLASSES}
 
 
-class AnnotationFormatError(ValueError):
-    """A DIOR annotation that cannot be converted as it is."""
-
-    def __init__(self, path: Path, reason: str) -> None:
-        super().__init__(f'{path}: {reason}')
-
-
 @dataclass
-class ConversionSummary:
+class DIORSummary(ConversionSummary):
     """What a conversion wrote, for the printed report."""
     split: str = ''
-    num_images: int = 0
-    boxes_per_class: Counter = field(default_factory=Counter)
     difficult_boxes: int = 0
     clipped_boxes: int = 0
     skipped_degenerate_boxes: int = 0
@@ -100,17 +91,14 @@ class ConversionSummary:
     def report(self) -> str:
         """A human-readable multi-line summary."""
         lines = [f'split: {self.split}', f'images: {self.num_images}',
-                 f'boxes: {sum(self.boxes_per_class.values())}']
-        lines += [f'  {name}: {self.boxes_per_class[name]}'
-                  for name in CLASSES]
-        lines += [
-            f'difficult boxes (written as iscrowd=1): {self.difficult_boxes}',
-            f'boxes clipped to their image: {self.clipped_boxes}',
-            'degenerate boxes left out (--skip-degenerate): '
-            f'{self.skipped_degenerate_boxes}',
-            'XML <size> differing from the image (the image size is used): '
-            f'{self.size_mismatches}',
-        ]
+                 *self.box_lines(CLASSES),
+                 'difficult boxes (written as iscrowd=1): '
+                 f'{self.difficult_boxes}',
+                 f'boxes clipped to their image: {self.clipped_boxes}',
+                 'degenerate boxes left out (--skip-degenerate): '
+                 f'{self.skipped_degenerate_boxes}',
+                 'XML <size> differing from the image (the image size is '
+                 f'used): {self.size_mismatches}']
         lines += [f'class alias {alias}: {count} box(es)'
                   for alias, count in sorted(self.aliased.items())]
         return '\n'.join(lines)
@@ -213,7 +201,7 @@ def _plain(value: float):
 
 def parse_xml(path: Path, width: int, height: int,
               aliases: Mapping[str, str], skip_degenerate: bool,
-              summary: ConversionSummary) -> List[Dict]:
+              summary: DIORSummary) -> List[Dict]:
     """The COCO annotations (without ids) of one XML, for an image of
     ``width`` x ``height``.
 
@@ -289,15 +277,10 @@ def parse_xml(path: Path, width: int, height: int,
     return annotations
 
 
-def coco_categories() -> List[Dict]:
-    """COCO ``categories``: ids 1..20 in DIOR's order."""
-    return [dict(id=i, name=name) for i, name in enumerate(CLASSES, start=1)]
-
-
 def convert_dior(src: Path, split: str, ann_dir: Optional[Path] = None,
                  aliases: Optional[Mapping[str, str]] = None,
                  skip_degenerate: bool = False
-                 ) -> Tuple[Dict, ConversionSummary]:
+                 ) -> Tuple[Dict, DIORSummary]:
     """Build the COCO dict of one DIOR split.
 
     Args:
@@ -327,10 +310,10 @@ def convert_dior(src: Path, split: str, ann_dir: Optional[Path] = None,
     image_ids = read_split(src, split)
     xml_dir = find_annotation_dir(src, ann_dir)
     images_by_id, image_folders = index_images(src)
-    summary = ConversionSummary(split=split, num_images=len(image_ids))
+    summary = DIORSummary(split=split, num_images=len(image_ids))
     images, annotations = [], []
     for coco_id, image_id in enumerate(
-            tqdm(image_ids, desc=f'DIOR {split}', unit='img'), start=1):
+            progress(image_ids, desc=f'DIOR {split}', unit='img'), start=1):
         xml_path = xml_dir / f'{image_id}.xml'
         if not xml_path.is_file():
             raise FileNotFoundError(
@@ -345,20 +328,15 @@ def convert_dior(src: Path, split: str, ann_dir: Optional[Path] = None,
                 f'no image {image_id}.jpg for {xml_path} (searched: '
                 f'{searched}): unzip JPEGImages-trainval.zip and '
                 f'JPEGImages-test.zip into {src}')
-        with Image.open(image_path) as image:
-            width, height = image.size
+        width, height = image_size(image_path)
         images.append(dict(id=coco_id,
                            file_name=image_path.relative_to(src).as_posix(),
                            width=width, height=height))
         for annotation in parse_xml(xml_path, width, height, aliases,
                                     skip_degenerate, summary):
             annotations.append(dict(image_id=coco_id, **annotation))
-    for ann_id, annotation in enumerate(annotations, start=1):
-        annotation['id'] = ann_id
-    coco = dict(info=dict(description=f'DIOR {split} (horizontal boxes)'),
-                licenses=[], images=images, annotations=annotations,
-                categories=coco_categories())
-    return coco, summary
+    return coco_dict(f'DIOR {split} (horizontal boxes)', images, annotations,
+                     CLASSES), summary
 
 
 def _alias(text: str) -> Tuple[str, str]:
@@ -371,16 +349,12 @@ def _alias(text: str) -> Tuple[str, str]:
 
 def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
     """The command-line arguments."""
-    parser = argparse.ArgumentParser(
-        description="Convert DIOR's XML annotations (horizontal boxes) to a "
-        'COCO json.')
-    parser.add_argument('--src', type=Path, required=True,
-                        help='the DIOR folder (JPEGImages-trainval/, '
-                        'JPEGImages-test/, Annotations/, ImageSets/)')
+    parser = converter_parser(
+        "Convert DIOR's XML annotations (horizontal boxes) to a COCO json.",
+        src_help='the DIOR folder (JPEGImages-trainval/, JPEGImages-test/, '
+        'Annotations/, ImageSets/)')
     parser.add_argument('--split', choices=SPLITS, required=True,
                         help='the images to convert (trainval: train + val)')
-    parser.add_argument('--out', type=Path, required=True,
-                        help='the COCO json to write')
     parser.add_argument('--ann-dir', type=Path, default=None,
                         help='the folder of horizontal-box XMLs, if not '
                         'Annotations/Horizontal Bounding Boxes/ or '
@@ -398,17 +372,9 @@ def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
 def main(argv: Optional[Sequence[str]] = None) -> None:
     """Convert, write the json and print the summary; exit 1 on bad input."""
     args = parse_args(argv)
-    try:
-        coco, summary = convert_dior(args.src, args.split, args.ann_dir,
-                                     dict(args.class_alias),
-                                     args.skip_degenerate)
-    except (AnnotationFormatError, FileNotFoundError) as error:
-        sys.exit(f'error: {error}')
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    with args.out.open('w') as f:
-        json.dump(coco, f)
-    print(summary.report())
-    print(f'wrote {args.out}')
+    run_converter(lambda: convert_dior(args.src, args.split, args.ann_dir,
+                                       dict(args.class_alias),
+                                       args.skip_degenerate), args.out)
 
 
 if __name__ == '__main__':

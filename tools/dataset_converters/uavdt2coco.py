@@ -29,17 +29,19 @@ Usage::
         --split train --out data/UAVDT/annotations/train.json
 """
 import argparse
-import json
 import re
-import sys
-from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import (Container, Dict, List, NamedTuple, Optional, Sequence,
                     Tuple)
 
-from PIL import Image
-from tqdm import tqdm
+from zoomdet_mm.datasets.converters import (AnnotationFormatError,
+                                            ConversionSummary, coco_dict,
+                                            converter_parser,
+                                            crowd_annotations, image_size,
+                                            ignored_region_line, int_fields,
+                                            progress, run_converter,
+                                            zero_size_line)
 
 CLASSES = ('car', 'truck', 'bus')
 # Native ids of the classes, also their COCO category ids.
@@ -70,13 +72,6 @@ SPLITS = {
 }
 
 
-class AnnotationFormatError(ValueError):
-    """A malformed line of a native annotation file."""
-
-    def __init__(self, path: Path, line_no: int, reason: str) -> None:
-        super().__init__(f'{path}:{line_no}: {reason}')
-
-
 class UAVDTBox(NamedTuple):
     """One line of a UAVDT ``*_gt_whole.txt`` or ``*_gt_ignore.txt``."""
     frame: int
@@ -91,28 +86,22 @@ class UAVDTBox(NamedTuple):
 
 
 @dataclass
-class ConversionSummary:
+class UAVDTSummary(ConversionSummary):
     """What a conversion wrote, for the printed report."""
     num_sequences: int = 0
-    num_images: int = 0
     images_without_boxes: int = 0
-    boxes_per_class: Counter = field(default_factory=Counter)
     ignored_regions: int = 0
     zero_size_boxes: int = 0
 
     def report(self) -> str:
         """A human-readable multi-line summary."""
-        lines = [f'sequences: {self.num_sequences}',
-                 f'images: {self.num_images} ({self.images_without_boxes} '
-                 'without any box or ignored region)',
-                 f'boxes: {sum(self.boxes_per_class.values())}']
-        lines += [f'  {name}: {self.boxes_per_class[name]}'
-                  for name in CLASSES]
-        lines.append(f'ignored regions: {self.ignored_regions} (one iscrowd '
-                     'annotation per class each)')
-        lines.append('zero-width or zero-height boxes (kept): '
-                     f'{self.zero_size_boxes}')
-        return '\n'.join(lines)
+        return '\n'.join([
+            f'sequences: {self.num_sequences}',
+            f'images: {self.num_images} ({self.images_without_boxes} '
+            'without any box or ignored region)',
+            *self.box_lines(CLASSES),
+            ignored_region_line(self.ignored_regions),
+            zero_size_line(self.zero_size_boxes)])
 
 
 def parse_line(text: str, path: Path, line_no: int,
@@ -133,31 +122,21 @@ def parse_line(text: str, path: Path, line_no: int,
             ignore files) an unknown category.
     """
     text = text.strip()
-    if not text:
+    values = int_fields(text, path, line_no, NUM_FIELDS)
+    if values is None:
         return None
-    fields = text.split(',')
-    if fields[-1] == '':
-        fields.pop()
-    if len(fields) != NUM_FIELDS:
-        raise AnnotationFormatError(
-            path, line_no, f'expected {NUM_FIELDS} comma-separated fields, '
-            f'got {len(fields)}: {text!r}')
-    try:
-        box = UAVDTBox(*(int(value) for value in fields))
-    except ValueError:
-        raise AnnotationFormatError(path, line_no,
-                                    f'non-integer field: {text!r}') from None
+    box = UAVDTBox(*values)
     if box.width < 0 or box.height < 0:
         raise AnnotationFormatError(
-            path, line_no, f'negative width or height: {text!r}')
+            path, f'negative width or height: {text!r}', line_no)
     if box.frame not in frames:
         raise AnnotationFormatError(
-            path, line_no, f'frame {box.frame} has no image '
-            f'img{box.frame:06d}.jpg: {text!r}')
+            path, f'frame {box.frame} has no image '
+            f'img{box.frame:06d}.jpg: {text!r}', line_no)
     if not is_ignore_file and box.category not in OBJECT_CATEGORIES:
         raise AnnotationFormatError(
-            path, line_no, f'unknown object_category {box.category}: '
-            f'{text!r}')
+            path, f'unknown object_category {box.category}: {text!r}',
+            line_no)
     return box
 
 
@@ -190,13 +169,7 @@ def list_frames(sequence_dir: Path) -> Dict[int, Path]:
     return frames
 
 
-def coco_categories() -> List[Dict]:
-    """COCO ``categories``: ids 1..3 in UAVDT's order."""
-    return [dict(id=category_id, name=name)
-            for category_id, name in zip(OBJECT_CATEGORIES, CLASSES)]
-
-
-def convert_uavdt(src: Path, split: str) -> Tuple[Dict, ConversionSummary]:
+def convert_uavdt(src: Path, split: str) -> Tuple[Dict, UAVDTSummary]:
     """Build the COCO dict of one UAVDT-DET split.
 
     Args:
@@ -217,9 +190,9 @@ def convert_uavdt(src: Path, split: str) -> Tuple[Dict, ConversionSummary]:
         if not folder.is_dir():
             raise FileNotFoundError(f'no folder {folder}')
     sequences = SPLITS[split]
-    summary = ConversionSummary(num_sequences=len(sequences))
+    summary = UAVDTSummary(num_sequences=len(sequences))
     images, annotations = [], []
-    for sequence in tqdm(sequences, desc=f'UAVDT {split}', unit='seq'):
+    for sequence in progress(sequences, desc=f'UAVDT {split}', unit='seq'):
         frames = list_frames(image_root / sequence)
         objects = read_annotation_file(gt_dir / f'{sequence}_gt_whole.txt',
                                        frames, is_ignore_file=False)
@@ -227,8 +200,7 @@ def convert_uavdt(src: Path, split: str) -> Tuple[Dict, ConversionSummary]:
                                        frames, is_ignore_file=True)
         image_ids = {}
         for frame, path in frames.items():
-            with Image.open(path) as image:
-                width, height = image.size
+            width, height = image_size(path)
             image_ids[frame] = len(images) + 1
             images.append(dict(id=image_ids[frame],
                                file_name=f'{sequence}/{path.name}',
@@ -243,36 +215,25 @@ def convert_uavdt(src: Path, split: str) -> Tuple[Dict, ConversionSummary]:
                      target_id=box.target_id, out_of_view=box.out_of_view,
                      occlusion=box.occlusion))
         for box in ignored:
-            annotations += [
-                dict(image_id=image_ids[box.frame], category_id=category_id,
-                     bbox=[box.left, box.top, box.width, box.height],
-                     area=box.width * box.height, iscrowd=1)
-                for category_id in OBJECT_CATEGORIES
-            ]
+            annotations += crowd_annotations(
+                image_ids[box.frame],
+                [box.left, box.top, box.width, box.height],
+                box.width * box.height, OBJECT_CATEGORIES)
         summary.ignored_regions += len(ignored)
         summary.zero_size_boxes += sum(box.width * box.height == 0
                                        for box in objects + ignored)
         summary.images_without_boxes += len(
             set(frames) - {box.frame for box in objects + ignored})
     summary.num_images = len(images)
-    for ann_id, annotation in enumerate(annotations, start=1):
-        annotation['id'] = ann_id
-    coco = dict(info=dict(description=f'UAVDT Benchmark-M (DET) {split}'),
-                licenses=[], images=images, annotations=annotations,
-                categories=coco_categories())
-    return coco, summary
+    return coco_dict(f'UAVDT Benchmark-M (DET) {split}', images, annotations,
+                     CLASSES), summary
 
 
 def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
     """The command-line arguments."""
-    parser = argparse.ArgumentParser(
-        description='Convert UAVDT Benchmark-M (DET) annotations to a COCO '
-        'json.')
-    parser.add_argument('--src', type=Path, required=True,
-                        help='folder with UAV-benchmark-M/ and '
-                        'UAV-benchmark-MOTD_v1.0/')
-    parser.add_argument('--out', type=Path, required=True,
-                        help='the COCO json to write')
+    parser = converter_parser(
+        'Convert UAVDT Benchmark-M (DET) annotations to a COCO json.',
+        src_help='folder with UAV-benchmark-M/ and UAV-benchmark-MOTD_v1.0/')
     parser.add_argument('--split', choices=sorted(SPLITS), required=True,
                         help='the sequences to convert')
     return parser.parse_args(argv)
@@ -281,15 +242,7 @@ def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
 def main(argv: Optional[Sequence[str]] = None) -> None:
     """Convert, write the json and print the summary; exit 1 on bad input."""
     args = parse_args(argv)
-    try:
-        coco, summary = convert_uavdt(args.src, args.split)
-    except (AnnotationFormatError, FileNotFoundError) as error:
-        sys.exit(f'error: {error}')
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    with args.out.open('w') as f:
-        json.dump(coco, f)
-    print(summary.report())
-    print(f'wrote {args.out}')
+    run_converter(lambda: convert_uavdt(args.src, args.split), args.out)
 
 
 if __name__ == '__main__':

@@ -42,15 +42,18 @@ Usage::
         --out data/VisDrone2019-DET-train/train_coco.json
 """
 import argparse
-import json
-import sys
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Dict, List, NamedTuple, Optional, Sequence, Tuple
 
-from PIL import Image
-from tqdm import tqdm
+from zoomdet_mm.datasets.converters import (AnnotationFormatError,
+                                            ConversionSummary, coco_dict,
+                                            converter_parser,
+                                            crowd_annotations, image_size,
+                                            ignored_region_line, int_fields,
+                                            progress,
+                                            run_converter, zero_size_line)
 
 CLASSES = ('pedestrian', 'people', 'bicycle', 'car', 'van', 'truck',
            'tricycle', 'awning-tricycle', 'bus', 'motor')
@@ -59,13 +62,6 @@ OBJECT_CATEGORIES = range(1, len(CLASSES) + 1)
 # Native categories that are ignored regions, with their native names.
 IGNORED_CATEGORIES = {0: 'ignored regions', 11: 'others'}
 NUM_FIELDS = 8
-
-
-class AnnotationFormatError(ValueError):
-    """A malformed line of a native annotation file."""
-
-    def __init__(self, path: Path, line_no: int, reason: str) -> None:
-        super().__init__(f'{path}:{line_no}: {reason}')
 
 
 class VisDroneBox(NamedTuple):
@@ -91,26 +87,18 @@ class VisDroneBox(NamedTuple):
 
 
 @dataclass
-class ConversionSummary:
+class VisDroneSummary(ConversionSummary):
     """What a conversion wrote, for the printed report."""
-    num_images: int = 0
-    boxes_per_class: Counter = field(default_factory=Counter)
     ignored_regions: Counter = field(default_factory=Counter)
     zero_size_boxes: int = 0
 
     def report(self) -> str:
         """A human-readable multi-line summary."""
-        lines = [f'images: {self.num_images}',
-                 f'boxes: {sum(self.boxes_per_class.values())}']
-        lines += [f'  {name}: {self.boxes_per_class[name]}'
-                  for name in CLASSES]
-        lines.append('ignored regions: '
-                     f'{sum(self.ignored_regions.values())} (one iscrowd '
-                     'annotation per class each)')
+        lines = [f'images: {self.num_images}', *self.box_lines(CLASSES),
+                 ignored_region_line(sum(self.ignored_regions.values()))]
         lines += [f'  {reason}: {count}'
                   for reason, count in sorted(self.ignored_regions.items())]
-        lines.append('zero-width or zero-height boxes (kept): '
-                     f'{self.zero_size_boxes}')
+        lines.append(zero_size_line(self.zero_size_boxes))
         return '\n'.join(lines)
 
 
@@ -123,32 +111,22 @@ def parse_line(text: str, path: Path, line_no: int) -> Optional[VisDroneBox]:
             than 0 or 1.
     """
     text = text.strip()
-    if not text:
+    values = int_fields(text, path, line_no, NUM_FIELDS)
+    if values is None:
         return None
-    fields = text.split(',')
-    if fields[-1] == '':
-        fields.pop()
-    if len(fields) != NUM_FIELDS:
-        raise AnnotationFormatError(
-            path, line_no, f'expected {NUM_FIELDS} comma-separated fields, '
-            f'got {len(fields)}: {text!r}')
-    try:
-        box = VisDroneBox(*(int(value) for value in fields))
-    except ValueError:
-        raise AnnotationFormatError(path, line_no,
-                                    f'non-integer field: {text!r}') from None
+    box = VisDroneBox(*values)
     if box.width < 0 or box.height < 0:
         raise AnnotationFormatError(
-            path, line_no, f'negative width or height: {text!r}')
+            path, f'negative width or height: {text!r}', line_no)
     if (box.category not in OBJECT_CATEGORIES
             and box.category not in IGNORED_CATEGORIES):
         raise AnnotationFormatError(
-            path, line_no, f'unknown object_category {box.category}: '
-            f'{text!r}')
+            path, f'unknown object_category {box.category}: {text!r}',
+            line_no)
     if box.score not in (0, 1):
         raise AnnotationFormatError(
-            path, line_no, 'ground-truth score must be 0 or 1, got '
-            f'{box.score}: {text!r}')
+            path, 'ground-truth score must be 0 or 1, got '
+            f'{box.score}: {text!r}', line_no)
     return box
 
 
@@ -188,13 +166,7 @@ def pair_images_with_annotations(src: Path) -> List[Tuple[Path, Path]]:
     return [(images[stem], annotations[stem]) for stem in sorted(images)]
 
 
-def coco_categories() -> List[Dict]:
-    """COCO ``categories``: ids 1..10 in VisDrone's order."""
-    return [dict(id=category_id, name=name)
-            for category_id, name in zip(OBJECT_CATEGORIES, CLASSES)]
-
-
-def convert_visdrone(src: Path) -> Tuple[Dict, ConversionSummary]:
+def convert_visdrone(src: Path) -> Tuple[Dict, VisDroneSummary]:
     """Build the COCO dict of a VisDrone-DET split folder.
 
     Args:
@@ -208,12 +180,11 @@ def convert_visdrone(src: Path) -> Tuple[Dict, ConversionSummary]:
         AnnotationFormatError: a malformed annotation line.
     """
     pairs = pair_images_with_annotations(src)
-    summary = ConversionSummary(num_images=len(pairs))
+    summary = VisDroneSummary(num_images=len(pairs))
     images, annotations = [], []
     for image_id, (image_path, ann_path) in enumerate(
-            tqdm(pairs, desc='VisDrone', unit='img'), start=1):
-        with Image.open(image_path) as image:
-            width, height = image.size
+            progress(pairs, desc='VisDrone', unit='img'), start=1):
+        width, height = image_size(image_path)
         images.append(dict(id=image_id, file_name=image_path.name,
                            width=width, height=height))
         for box in read_annotation_file(ann_path):
@@ -224,48 +195,30 @@ def convert_visdrone(src: Path) -> Tuple[Dict, ConversionSummary]:
             reason = box.ignore_reason
             if reason is not None:
                 summary.ignored_regions[reason] += 1
-                annotations += [
-                    dict(image_id=image_id, category_id=category_id,
-                         bbox=list(bbox), area=area, iscrowd=1)
-                    for category_id in OBJECT_CATEGORIES
-                ]
+                annotations += crowd_annotations(image_id, bbox, area,
+                                                 OBJECT_CATEGORIES)
                 continue
             summary.boxes_per_class[CLASSES[box.category - 1]] += 1
             annotations.append(
                 dict(image_id=image_id, category_id=box.category, bbox=bbox,
                      area=area, iscrowd=0, truncation=box.truncation,
                      occlusion=box.occlusion))
-    for ann_id, annotation in enumerate(annotations, start=1):
-        annotation['id'] = ann_id
-    coco = dict(info=dict(description=f'VisDrone2019-DET {src.name}'),
-                licenses=[], images=images, annotations=annotations,
-                categories=coco_categories())
-    return coco, summary
+    return coco_dict(f'VisDrone2019-DET {src.name}', images, annotations,
+                     CLASSES), summary
 
 
 def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
     """The command-line arguments."""
-    parser = argparse.ArgumentParser(
-        description='Convert VisDrone2019-DET annotations to a COCO json.')
-    parser.add_argument('--src', type=Path, required=True,
-                        help='split folder with images/ and annotations/')
-    parser.add_argument('--out', type=Path, required=True,
-                        help='the COCO json to write')
+    parser = converter_parser(
+        'Convert VisDrone2019-DET annotations to a COCO json.',
+        src_help='split folder with images/ and annotations/')
     return parser.parse_args(argv)
 
 
 def main(argv: Optional[Sequence[str]] = None) -> None:
     """Convert, write the json and print the summary; exit 1 on bad input."""
     args = parse_args(argv)
-    try:
-        coco, summary = convert_visdrone(args.src)
-    except (AnnotationFormatError, FileNotFoundError) as error:
-        sys.exit(f'error: {error}')
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    with args.out.open('w') as f:
-        json.dump(coco, f)
-    print(summary.report())
-    print(f'wrote {args.out}')
+    run_converter(lambda: convert_visdrone(args.src), args.out)
 
 
 if __name__ == '__main__':
