@@ -308,3 +308,18 @@ def test_uavdt_missing_sequence_is_an_error(tmp_path: Path) -> None:
     with pytest.raises(FileNotFoundError, match='no frame images.*M1401'):
         uavdt2coco.convert_uavdt(src, 'test')
     uavdt2coco.convert_uavdt(src, 'train')  # M1401 is a test sequence
+
+
+# --- what the converters share -----------------------------------------------
+
+
+def test_one_error_for_every_converter() -> None:
+    """A caller catches one AnnotationFormatError (a ValueError) whichever
+    converter raised it, as ``run_converter`` does."""
+    from zoomdet_mm.datasets.converters import AnnotationFormatError
+    for tool in (visdrone2coco, uavdt2coco, load_tool('dior2coco')):
+        assert tool.AnnotationFormatError is AnnotationFormatError
+    assert issubclass(AnnotationFormatError, ValueError)
+    assert str(AnnotationFormatError(Path('a.txt'), 'bad', 3)) == \
+        'a.txt:3: bad'
+    assert str(AnnotationFormatError(Path('a.xml'), 'bad')) == 'a.xml: bad'
