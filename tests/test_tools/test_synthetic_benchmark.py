@@ -7,6 +7,12 @@ import os.path as osp
 import cv2
 import pytest
 
+from zoomdet_mm.benchmark import GOALS
+from zoomdet_mm.benchmark.pictures import PICTURE_CELL
+from zoomdet_mm.visualization import FOUND_COLOR, MISSED_COLOR
+
+TITLE_BAR, GUTTER = 24, 6  # px, the layout of panel_grid
+
 REPO = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
 TINY = ['--num-train', '4', '--num-val', '2', '--num-test', '2',
         '--frame-size', '320', '240', '--canvas', '128', '96',
@@ -14,6 +20,15 @@ TINY = ['--num-train', '4', '--num-val', '2', '--num-test', '2',
         # a barely trained FCOS scores below the configs' 0.05: keep every
         # box, so that CocoMetric has results to score
         '--cfg-options', 'model.test_cfg.score_thr=0.0']
+
+
+def assert_zooms(zoom: dict, *uniform: dict) -> None:
+    """The zoom row magnifies the small test boxes (ZR_s and ZRbox_s
+    above 1); the rows that do not zoom at test give exactly 1.00."""
+    for name in ('zoom/ZR_s', 'zoom/ZRbox_s'):
+        assert zoom['metrics'][name] > 1.0, (name, zoom['metrics'][name])
+        for run in uniform:
+            assert run['metrics'][name] == 1.0, (run['method'], name)
 
 
 @pytest.fixture
@@ -72,10 +87,9 @@ def test_demo_trains_and_scores_both_rows_on_the_test_split(demo_run):
         assert run['s_per_iter'] > 0
         work_dir = out / f"{run['method']}_seed0"
         assert (work_dir / 'iter_4.pth').is_file()
-    # the uniform resize is the identity zoom: exactly 1; the learned zoom
-    # has moved after 4 steps
-    assert runs['uniform']['metrics']['zoom/ZR_s'] == 1.0
-    assert runs['zoomdet']['metrics']['zoom/ZR_s'] != 1.0
+    # the uniform resize is the identity zoom: exactly 1 by both ratios;
+    # after 4 steps the learned zoom magnifies the small boxes
+    assert_zooms(runs['zoomdet'], runs['uniform'])
     assert results['settings']['split'] == 'test'
     assert results['settings']['canvas'] == [128, 96]
     assert results['settings']['cfg_options'] == {
@@ -101,14 +115,21 @@ def test_demo_writes_results_cost_and_pictures(demo_run):
     assert all(c['ms_per_image'] > 0 for c in cost.values())
     (picture, ) = results['pictures']
     image = cv2.imread(picture)
-    # a grid: GT, two rows' predictions, the zoom row's canvas and
+    # a grid: GT, each row's found / missed GT, the zoom row's canvas and
     # magnification, in 3 columns
     assert image is not None and image.shape[0] > image.shape[1] / 2
+    # each row's panel shows the GT boxes in its crop, found or missed
+    cell_w, cell_h = PICTURE_CELL
+    for column in (1, 2):
+        x0 = column * (cell_w + GUTTER)
+        panel = image[TITLE_BAR:TITLE_BAR + cell_h, x0:x0 + cell_w]
+        marked = [(panel == c).all(axis=-1).sum()
+                  for c in (FOUND_COLOR, MISSED_COLOR)]
+        assert sum(marked) > 0, column
 
 
 def test_benchmark_rows_compute_matching_and_resuming(benchmark_run):
-    out, first, second, stamps, bench, (table, unchanged, *_) = \
-        benchmark_run
+    out, first, second, stamps, _, (table, unchanged, *_) = benchmark_run
     runs = {r['method']: r for r in first['runs']}
     assert list(runs) == ['uniform', 'uniform-matched', 'zoomdet',
                           'random-warp']
@@ -139,11 +160,10 @@ def test_benchmark_rows_compute_matching_and_resuming(benchmark_run):
         ratios['random-warp']['random-warp_s']
         / ratios['random-warp']['zoomdet_s'])
     # the uniform rows never zoom, and the control warps in training only
-    # (at test it is the identity): exactly 1; the learned zoom has moved
-    # after its 3 steps
-    for method in ('uniform', 'uniform-matched', 'random-warp'):
-        assert runs[method]['metrics']['zoom/ZR_s'] == 1.0, method
-    assert runs['zoomdet']['metrics']['zoom/ZR_s'] != 1.0
+    # (at test it is the identity): exactly 1; after its 3 steps the
+    # learned zoom magnifies the small boxes
+    assert_zooms(runs['zoomdet'], runs['uniform'], runs['uniform-matched'],
+                 runs['random-warp'])
     # the summary is the runs' (one seed: mean = the run, std 0), the
     # cost of every row is measured, and every goal gets its line
     summary = first['summary']
@@ -159,7 +179,7 @@ def test_benchmark_rows_compute_matching_and_resuming(benchmark_run):
         assert row['cost']['flops'] > 0 and row['cost']['ms_per_image'] > 0
     goals = [g.split(':')[0] for g in first['goals']]
     # every goal whose rows ran (not the other generators here)
-    assert goals == [text for text, other, *_ in bench.GOALS
+    assert goals == [text for text, other, *_ in GOALS
                      if other is None or other in runs] + [
         'train-step ratio zoomdet / uniform', 'inference ratio zoomdet / '
         'uniform (end to end)']
@@ -190,89 +210,6 @@ def test_retime_measures_again_and_trains_nothing_it_need_not(
     assert all(retimed[p] != timings[p] for p in timings)
     assert len(kept) == 3  # uniform, zoomdet, random-warp
     assert all(kept[p] == stamps[p] for p in kept)
-
-
-def test_a_changed_setting_trains_again(tools, tmp_path):
-    bench = tools('synthetic_benchmark')
-    cfgs = [bench.load_config(bench.METHODS['zoomdet'].config,
-                              str(tmp_path), (128, 96), (320, 240), 3, 0,
-                              str(tmp_path / 'w'), options=options)
-            for options in ({}, {'model.data_preprocessor.downsample': 4.0})]
-    keys = [bench.run_key(c, {}) for c in cfgs]
-    assert keys[0] != keys[1]
-    assert bench.run_key(cfgs[0], {}) == keys[0]
-    assert bench.run_key(cfgs[0], {'seed': 1}) != keys[0]
-
-
-def test_val_split_is_for_choosing_test_for_reporting(tools, tmp_path):
-    bench = tools('synthetic_benchmark')
-    common = (bench.METHODS['uniform'].config, str(tmp_path), (128, 96),
-              (320, 240), 3, 0, str(tmp_path / 'w'))
-    test = bench.load_config(*common)
-    val = bench.load_config(*common, split='val')
-    assert test.test_dataloader.dataset.ann_file.endswith('test.json')
-    assert test.test_evaluator[0].ann_file.endswith('test.json')
-    assert val.test_dataloader.dataset.ann_file.endswith('val.json')
-    assert val.test_evaluator[0].ann_file.endswith('val.json')
-
-
-def test_summary_mean_spread_and_goals(tools):
-    bench = tools('synthetic_benchmark')
-
-    def row(method, seed, ap_s, ap, zr_s):
-        return dict(method=method, seed=seed, s_per_iter=1.0, iters=10,
-                    metrics={
-                        'coco/bbox_mAP': ap, 'coco/bbox_mAP_50': ap,
-                        'coco/bbox_mAP_75': ap, 'coco/bbox_mAP_s': ap_s,
-                        'coco/bbox_mAP_m': -1.0, 'zoom/ZR_s': zr_s,
-                        'zoom/ZR_m': -1.0})
-
-    rows = [row('uniform', 0, 0.10, 0.20, 1.0),
-            row('uniform', 1, 0.12, 0.22, 1.0),
-            row('uniform-matched', 0, 0.10, 0.21, 1.0),
-            row('zoomdet', 0, 0.14, 0.20, 1.5),
-            row('zoomdet', 1, 0.16, 0.24, 1.7)]
-    summary = bench.summarize(rows, ['uniform', 'uniform-matched',
-                                     'zoomdet'])
-    assert summary['uniform']['AP_s']['mean'] == pytest.approx(11.0)
-    assert summary['zoomdet']['AP_s']['std'] == pytest.approx(1.41421356)
-    assert summary['zoomdet']['ZR_s']['min'] == 1.5
-    assert summary['zoomdet']['AP_m']['mean'] == -1.0  # no such boxes
-    goals = bench.goal_check(summary, dict(ratio=1.2,
-                                           ratio_quartiles=[1.1, 1.2, 1.3]))
-    # AP_s +5.0 over uniform-matched: met; AP +1.0: not; ZR_s 1.6: met;
-    # no random-warp row: no line for it
-    assert goals[0] == 'AP_s vs uniform-matched: +5.00 (goal >= +4.00): met'
-    assert goals[1] == 'AP vs uniform-matched: +1.00 (goal >= +2.00): NOT met'
-    assert not any('random-warp' in g for g in goals)
-    assert 'ZR_s: 1.60 (goal >= 1.50): met' in goals
-    assert goals[-1] == ('train-step ratio zoomdet / uniform: 1.200 (goal '
-                         '<= 1.15): NOT met (paired quartiles 1.100 / '
-                         '1.200 / 1.300)')
-
-
-def test_train_compute_of_matched_and_test_only_rows(tools):
-    bench = tools('synthetic_benchmark')
-    methods = bench.METHODS
-    # ZoomDet's step over each timed row's: saliency's step is 1.25x
-    # ZoomDet's, uniform's 0.8x
-    ratios = {'saliency': dict(ratio=0.8), 'uniform': dict(ratio=1.25),
-              'fovea-lkde': dict(ratio=0.9)}
-    iters = dict(zoomdet=600, saliency=600, uniform=600, **{
-        'saliency-matched': 480, 'uniform-matched': 750, 'fovea-lkde': 600})
-
-    def compute(method):
-        return bench.train_compute(methods, method, iters.__getitem__,
-                                   ratios)
-
-    assert bench.timed_base(methods, 'saliency-matched') == 'saliency'
-    assert bench.timed_base(methods, 'fovea-two-pass') == 'fovea-lkde'
-    assert compute('zoomdet') == 1.0
-    assert compute('saliency') == pytest.approx(1.25)
-    assert compute('saliency-matched') == pytest.approx(1.0)
-    assert compute('uniform-matched') == pytest.approx(1.0)
-    # tested with fovea-lkde's weights: that row's training
-    assert compute('fovea-two-pass') == pytest.approx(1 / 0.9)
 
 
 def test_extra_row_needs_an_existing_config(tools, tmp_path):

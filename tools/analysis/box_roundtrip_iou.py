@@ -45,13 +45,11 @@ from mmdet.registry import DATASETS
 from mmengine.dataset import BaseDataset, pseudo_collate
 from torch import Tensor
 
+from zoomdet_mm.apis.analysis import (BUCKET_NAMES, box_tensor,
+                                      check_test_pipeline, load_zoomdet)
 from zoomdet_mm.evaluation.zoom_ratio_metric import SIZE_BUCKETS
 from zoomdet_mm.structures import (ZoomGrid, aligned_iou, box_area,
                                    clip_and_hold, corner_displacement)
-
-# the sibling script (this script's folder is first on sys.path)
-from visualize_zoom import (BUCKET_NAMES, box_tensor, check_test_pipeline,
-                            load_zoomdet)
 
 MODES = ('nearest', 'exact')
 FIGURE_INCHES = (6.4, 4.0)

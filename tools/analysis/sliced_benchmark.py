@@ -41,8 +41,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 from mmengine.config import Config
 
-sys.path.insert(0, osp.dirname(osp.abspath(__file__)))
-import sliced_eval  # noqa: E402  (the sibling tool: run() and its options)
+from zoomdet_mm.apis import sliced_eval  # run() and its options
 
 ROOT = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
 #: Bumped when what a cached run means changes: older caches are redone.

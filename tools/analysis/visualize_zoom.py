@@ -43,57 +43,26 @@ import copy
 import json
 import os
 import os.path as osp
-from typing import List, Optional, Sequence, Union
+from typing import List, Optional, Sequence
 
 import cv2
 import mmcv
 import torch
 import torch.nn as nn
-from mmdet.apis import init_detector
 from mmdet.registry import DATASETS
-from mmdet.structures.bbox import BaseBoxes
 from mmengine.config import Config
 from mmengine.dataset import Compose, pseudo_collate
 from torch import Tensor
 
-import zoomdet_mm
+from zoomdet_mm.apis.analysis import (BUCKET_NAMES, box_tensor,
+                                      check_test_pipeline, load_zoomdet)
 from zoomdet_mm.evaluation.zoom_ratio_metric import SIZE_BUCKETS
-from zoomdet_mm.models import ZoomDetDataPreprocessor
 from zoomdet_mm.structures import box_area
 from zoomdet_mm.visualization import colorize, draw_boxes, side_by_side
 from zoomdet_mm.visualization.panels import displacement_map, tensor_to_image
 
 GT_COLOR = (0, 255, 0)
 PRED_COLOR = (0, 0, 255)
-#: display names of the ZoomRatioMetric's size buckets
-BUCKET_NAMES = {'s': 'small', 'm': 'medium', 'l': 'large'}
-
-
-def check_test_pipeline(pipeline: Sequence[dict]) -> None:
-    """Raise unless annotations are loaded after every resize (GT boxes in
-    original-image pixels, as in mmdet's test pipelines)."""
-    types = [str(t['type']).split('.')[-1] for t in pipeline]  # unscoped
-    if 'LoadAnnotations' not in types:
-        raise ValueError('the test pipeline loads no annotations')
-    load = types.index('LoadAnnotations')
-    if any('Resize' in t for t in types[load:]):
-        raise ValueError('the test pipeline resizes after LoadAnnotations; '
-                         'this tool expects GT boxes in original-image '
-                         "pixels (mmdet's order: LoadAnnotations after the "
-                         'resize)')
-
-
-def load_zoomdet(config: str, checkpoint: Optional[str],
-                 device: str) -> nn.Module:
-    """The config's detector (weights from ``checkpoint``, if any) in eval
-    mode with the box-warp hook attached; raises unless it zooms."""
-    model = init_detector(config, checkpoint, device=device)
-    if not isinstance(model.data_preprocessor, ZoomDetDataPreprocessor):
-        raise ValueError(f'{config} is not a ZoomDet config: its data '
-                         'preprocessor is '
-                         f'{type(model.data_preprocessor).__name__}')
-    zoomdet_mm.attach(model, keep_grid=True)
-    return model.eval()
 
 
 def coco_instances(ann_file: str, image_path: str) -> List[dict]:
@@ -161,11 +130,6 @@ def randomize_offset_conv(model: nn.Module, batch: dict, rms: float,
         scale = rms / spread.sqrt().clamp(min=1e-12)
         conv.weight.mul_(scale)
         conv.bias.copy_(-scale * mean)
-
-
-def box_tensor(boxes: Union[Tensor, BaseBoxes]) -> Tensor:
-    """The ``(N, 4)`` tensor of mmdet boxes (a Tensor or ``BaseBoxes``)."""
-    return boxes.tensor if isinstance(boxes, BaseBoxes) else boxes
 
 
 def zoom_ratio_table(areas: Tensor, ratios: Tensor) -> str:
