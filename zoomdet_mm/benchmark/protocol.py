@@ -85,9 +85,10 @@ def run_benchmark(options: BenchmarkOptions,
     """
     methods: Dict[str, Row] = resolve_rows(options.methods, options.method)
     # an extra row runs without being listed again in --methods
-    names: List[str] = list(options.methods) + [
-        m.partition('=')[0] for m in options.method
-        if m.partition('=')[0] not in options.methods]
+    names: List[str] = list(options.methods)
+    for extra in options.method:
+        if extra.partition('=')[0] not in names:
+            names.append(extra.partition('=')[0])
     seeds = list(options.seeds)
     log = log or Clock()
     log(f'{title}: {names} x seeds {seeds}, {options.iters} '
