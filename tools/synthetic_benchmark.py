@@ -29,8 +29,9 @@ Rows (:data:`METHODS`):
   training set's boxes at test, learned or fixed bandwidth and
   amplitude), ``lzu`` (LZU: the Saliency zoom, the backbone's features
   unzoomed, boxes in the uniform space), ``fovea-original`` (FOVEA's LKDE
-  trained as its authors do, in the original space: ``FoveaFCOSHead``). The KDE prior of the training
-  boxes (``kde_prior_train.json``) is written under ``--out`` first;
+  trained as its authors do, in the original space: ``FoveaFCOSHead``).
+  The KDE prior of the training boxes (``kde_prior_train.json``) is
+  written under ``--out`` first;
 - ``fovea-two-pass`` (not run by default): ``fovea-lkde``'s checkpoints
   tested in FOVEA's two-pass mode (``TwoPassZoomDetector``: the first
   pass's detections make the second pass's KDE), no training of its own;
