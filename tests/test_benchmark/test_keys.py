@@ -22,17 +22,28 @@ from zoomdet_mm.benchmark import (METHODS, BenchmarkOptions,
 DATA = dict(folder='/data/synthetic_drone', seed=0,
             counts={'train': {'frames': 4}, 'test': {'frames': 2}},
             generator_version=3)
-#: Keys of the old script (see the module docstring).
+#: Keys of the old script (see the module docstring), run by run: every
+#: row at seed 0 and 600 iterations, except FOVEA's, whose config names its
+#: prior by absolute path (machine-dependent; the prior's file name is
+#: pinned below).
 OLD_KEYS = {
-    'uniform': 'TODO',
-    'zoomdet': 'TODO',
-    'random-warp': 'TODO',
-    'uniform-hires': 'TODO',
-    'zoomdet_seed1_750': 'TODO',
-    'zoomdet_val_options': 'TODO',
-    'train_ratio': 'TODO',
-    'cost': 'TODO',
+    'uniform': '15b7d562cf64b413584dbe26f289eed605e00635',
+    'uniform-matched': '7490724b3d299875c19884eb0f4c04087247d0c6',
+    'zoomdet': '2689962c8e0b2f102c22fc88d2029ae7a8256cf3',
+    'random-warp': '0321f83f14ec0b19a7c69f139d8e73b2b437df01',
+    'uniform-hires': 'b05fda7afe234794355e42ad26381e77ee49c00d',
+    'saliency': 'b15a275bff4ce72160ac26728a26e8e74ece9eb4',
+    'lzu': '44563744e0c2ae46b696dcf7787d502c07bf79a2',
+    'zoomdet-rb': 'ea3e8d8328600e546af8663fe15d05630dc67060',
+    'saliency-matched': '66f8ce4a53623e7ee5e9de4c022c9089344ef951',
+    'zoomdet_seed1_750': '2bbd427266c5d20fc006b487c03ce04d575f449f',
+    'zoomdet_val_options': 'c290d7025b5fc38559608653563dda0a3598c08e',
+    'train_ratio': 'aeb372601f3a55b53b312c38273c433ac60405ba',
+    'train_ratio_saliency': '3e055a2e7cead44ad5944d61bfe5e1a97ebdb071',
+    'cost': 'cd3259221b2a4c9b816d467806eaea43717b88d4-48-no-annotations',
 }
+#: The rows whose run keys are pinned.
+PINNED_ROWS = [m for m in METHODS if not m.startswith('fovea')]
 
 
 def _key(method: str, seed: int = 0, iters: int = 600,
@@ -42,9 +53,12 @@ def _key(method: str, seed: int = 0, iters: int = 600,
     return run_key(cfg, DATA)
 
 
-@pytest.mark.parametrize('method',
-                         ['uniform', 'zoomdet', 'random-warp',
-                          'uniform-hires'])
+def test_every_row_but_fovea_is_pinned():
+    assert set(PINNED_ROWS) <= set(OLD_KEYS)
+    assert len(PINNED_ROWS) == len(METHODS) - 4
+
+
+@pytest.mark.parametrize('method', PINNED_ROWS)
 def test_run_keys_of_the_default_settings_are_the_old_scripts(method):
     assert _key(method) == OLD_KEYS[method]
 
@@ -64,6 +78,10 @@ def test_timing_keys_and_file_names_are_the_old_scripts():
             for m in ('uniform', 'zoomdet')}
     assert train_ratio_key(pair['uniform'], pair['zoomdet'], DATA,
                            40) == OLD_KEYS['train_ratio']
+    # another timed row: its key still says 'uniform' inside
+    saliency = row_config(options, METHODS['saliency'], 'saliency', 0, 600)
+    assert train_ratio_key(saliency, pair['zoomdet'], DATA,
+                           40) == OLD_KEYS['train_ratio_saliency']
     assert cost_key([('uniform', OLD_KEYS['uniform']),
                      ('zoomdet', OLD_KEYS['zoomdet'])],
                     48) == OLD_KEYS['cost']
