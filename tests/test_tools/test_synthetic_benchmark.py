@@ -22,13 +22,18 @@ TINY = ['--num-train', '4', '--num-val', '2', '--num-test', '2',
         '--cfg-options', 'model.test_cfg.score_thr=0.0']
 
 
-def assert_zooms(zoom: dict, *uniform: dict) -> None:
+def assert_zooms(zoom: dict, *uniform: dict, identity: tuple = ()) -> None:
     """The zoom row magnifies the small test boxes (ZR_s and ZRbox_s
-    above 1); the rows that do not zoom at test give exactly 1.00."""
+    above 1); the rows without a zoom at test give exactly 1.00, and those
+    whose test zoom is the identity grid (``identity``) 1 up to float32
+    rounding (their box ratio is computed through the grid)."""
     for name in ('zoom/ZR_s', 'zoom/ZRbox_s'):
         assert zoom['metrics'][name] > 1.0, (name, zoom['metrics'][name])
         for run in uniform:
             assert run['metrics'][name] == 1.0, (run['method'], name)
+        for run in identity:
+            assert run['metrics'][name] == pytest.approx(1.0, abs=1e-6), (
+                run['method'], name)
 
 
 @pytest.fixture
@@ -163,7 +168,7 @@ def test_benchmark_rows_compute_matching_and_resuming(benchmark_run):
     # (at test it is the identity): exactly 1; after its 3 steps the
     # learned zoom magnifies the small boxes
     assert_zooms(runs['zoomdet'], runs['uniform'], runs['uniform-matched'],
-                 runs['random-warp'])
+                 identity=(runs['random-warp'], ))
     # the summary is the runs' (one seed: mean = the run, std 0), the
     # cost of every row is measured, and every goal gets its line
     summary = first['summary']
