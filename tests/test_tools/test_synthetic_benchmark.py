@@ -164,8 +164,8 @@ def test_benchmark_rows_compute_matching_and_resuming(benchmark_run):
     assert compute['random-warp'] == pytest.approx(
         ratios['random-warp']['random-warp_s']
         / ratios['random-warp']['zoomdet_s'])
-    # the uniform rows never zoom, and the control warps in training only
-    # (at test it is the identity): exactly 1; after its 3 steps the
+    # the uniform rows never zoom: exactly 1; the control warps in training
+    # only (at test the identity grid): 1 up to rounding; after its 3 steps the
     # learned zoom magnifies the small boxes
     assert_zooms(runs['zoomdet'], runs['uniform'], runs['uniform-matched'],
                  identity=(runs['random-warp'], ))
