@@ -86,10 +86,60 @@ def test_predictions_come_back_through_the_grid(tiny_coco, tmp_path):
         torch.testing.assert_close(h.pred_instances.bboxes, want)
         assert tuple(h.img_shape) == tuple(meta['img_shape'])
         assert tuple(h.scale_factor) == tuple(meta['scale_factor'])
-        oh, ow = meta['ori_shape']
-        b = h.pred_instances.bboxes
-        assert (b[:, 0::2] <= ow + 1e-3).all() and (b[:, 1::2] <= oh +
-                                                   1e-3).all()
+
+
+def shift_offsets(dx: float, dy: float, src_hw: tuple) -> torch.Tensor:
+    """The constant field that shifts a uniform resize by ``(dx, dy)``
+    source pixels: offsets are in half the valid source side."""
+    h, w = src_hw
+    return torch.tensor([2 * dx / w, 2 * dy / h])[None, :, None, None]
+
+
+@pytest.mark.parametrize('kind', ['faster_rcnn', 'retinanet'])
+def test_a_constant_shift_moves_gt_and_predictions_by_its_known_amount(
+        kind, tiny_coco, tmp_path):
+    """Constant offsets of (+3, -2) source px on a canvas the size of the
+    source: ``T(p) = p + (3, -2)``, so the GT (integer boxes) moves by
+    ``(-3, +2)`` in both modes and the hooked predictions are the canvas
+    ones moved by ``(+3, -2)``, clipped to the image, in original pixels
+    (the test resize's scale factor undone). Known answers, not the
+    grid's own transforms."""
+    cfg = zoomdet_cfg(kind, tiny_coco, str(tmp_path))
+    model = build_detector(cfg)
+    model.data_preprocessor.zoom_generator.offset_net = FixedOffsets(
+        shift_offsets(3.0, -2.0, (96, 128)))
+    zoomdet_mm.attach(model)
+    shift = torch.tensor([3.0, -2.0, 3.0, -2.0])
+    batch = first_batch(cfg, 'train')
+    source = [boxes_of(s.gt_instances).clone() for s in batch['data_samples']]
+    for mode in ('nearest', 'exact'):
+        model.data_preprocessor.box_transform = mode
+        with torch.no_grad():
+            data = model.train().data_preprocessor(copy.deepcopy(batch),
+                                                   True)
+        for s, src in zip(data['data_samples'], source):
+            want = src - shift
+            want[:, 0::2] = want[:, 0::2].clamp(0, 128)
+            want[:, 1::2] = want[:, 1::2].clamp(0, 96)
+            assert s.zoom_unseen == 0
+            torch.testing.assert_close(boxes_of(s.gt_instances), want,
+                                       atol=1e-4, rtol=0)
+    model.eval()
+    test_batch = first_batch(cfg, 'test', batch_size=2)
+    with torch.no_grad():
+        data = model.data_preprocessor(copy.deepcopy(test_batch), False)
+        raw = model.predict(data['inputs'],
+                            copy.deepcopy(data['data_samples']))
+        hooked = model(**data, mode='predict')
+    assert sum(len(r.pred_instances) for r in raw) > 0
+    for r, h, s in zip(raw, hooked, test_batch['data_samples']):
+        sx, sy = s.metainfo['scale_factor']
+        want = r.pred_instances.bboxes + shift
+        want[:, 0::2] = want[:, 0::2].clamp(0, 128)
+        want[:, 1::2] = want[:, 1::2].clamp(0, 96)
+        want = want / torch.tensor([sx, sy, sx, sy])
+        torch.testing.assert_close(h.pred_instances.bboxes, want,
+                                   atol=1e-3, rtol=1e-5)
 
 
 @pytest.mark.parametrize('kind', ['faster_rcnn', 'retinanet'])

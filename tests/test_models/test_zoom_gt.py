@@ -98,10 +98,11 @@ def test_boxes_in_a_strip_the_canvas_never_samples_become_ignored():
     assert out.gt_instances.labels.tolist() == [4, 5]
     assert len(out.ignored_instances) == 2
     assert out.ignored_instances.labels.tolist() == [0, 3]
-    # the kept GT is what the grid makes of them
-    grid = out.zoom_grid
-    want = grid.to_zoomed([torch.tensor(gt[1:])], mode='exact')[0]
-    torch.testing.assert_close(out.gt_instances.bboxes, want)
+    # the kept GT moves by the known shift, -16 px in x, and is clipped
+    # to the canvas: T(p) = p + (16, 0), not the grid's own to_zoomed
+    want = torch.tensor([[0., 20., 8., 30.], [14., 30., 24., 40.]])
+    torch.testing.assert_close(out.gt_instances.bboxes, want, atol=1e-4,
+                               rtol=0)
     logged = pre.loss_zoom([out])
     assert logged['zoom_unseen_boxes'].item() == 1.0
     assert len(out.zoom_ratios.ratios) == 3  # the loss still sees all

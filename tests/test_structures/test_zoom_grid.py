@@ -168,8 +168,10 @@ def test_nearest_never_returns_padding_pixels(gen):
     grid = ZoomGrid.from_offsets(offsets, [(100, 100), (60, 80)],
                                  [(50, 50), (30, 40)], out_pad_shape=(64, 64))
     boxes = random_boxes(300, 60, 80, 1, 50, gen)
-    zoomed = grid.to_zoomed([boxes, boxes], mode='nearest')[1]
-    assert zoomed[:, [0, 2]].max() <= 40 and zoomed[:, [1, 3]].max() <= 30
+    # the search itself, before to_zoomed clips its answer to the canvas
+    corner = grid.nearest_corner(1, boxes.reshape(-1, 2))
+    assert corner[:, 0].max() <= 40 and corner[:, 1].max() <= 30
+    assert corner[:, 0].max() == 40 and corner[:, 1].max() == 30
 
 
 # --------------------------------------------------------------------------
@@ -333,15 +335,25 @@ def test_roundtrip_under_reduction_breaks_only_the_paper_bound(gen):
 
 @pytest.mark.parametrize('mode', ['nearest', 'exact'])
 def test_roundtrip_under_strong_zoom_respects_the_corner_bound(mode, gen):
-    """Every box of the strong zoom, to the canvas and back, keeps the IoU
-    the corrected bound promises for its own corner displacement."""
+    """Every box of the strong zoom, to the canvas and back: 'exact' comes
+    back to float rounding; 'nearest' moves each corner by at most the
+    longest diagonal of a corner-lattice cell (a wrong corner moves it
+    further), and keeps the IoU the corrected bound promises for that
+    displacement (which any pair of boxes satisfies: it only checks the
+    bound's own algebra)."""
     grid, boxes = strong_zoom_case(gen)
     back = grid.to_source(grid.to_zoomed([boxes], mode=mode))[0]
     boxes = sort_corners(boxes).double()
     back = back.double()
     tau = corner_displacement(back, boxes)
-    if mode == 'nearest':
-        assert tau.max() > 0.5  # the case moves corners
+    if mode == 'exact':
+        assert tau.max() < 1e-2
+        return
+    corners = grid.corners(0).double()
+    diagonal = torch.maximum(
+        (corners[1:, 1:] - corners[:-1, :-1]).norm(dim=-1),
+        (corners[1:, :-1] - corners[:-1, 1:]).norm(dim=-1))
+    assert 0.5 < tau.max() <= float(diagonal.max())
     assert (aligned_iou(back, boxes) >= corner_bound(boxes, tau) - 1e-6).all()
 
 
