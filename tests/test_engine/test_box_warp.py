@@ -38,11 +38,12 @@ def test_the_override_trains_and_predicts_other_detectors(kind, tiny_coco,
     with torch.no_grad():
         out = model.test_step(first_batch(cfg, 'test'))
     for s in out:
-        oh, ow = s.ori_shape
         b = s.pred_instances.bboxes
-        assert torch.isfinite(b).all()
-        assert (b[:, 0::2] <= ow + 1e-3).all() and (b[:, 1::2] <= oh +
-                                                   1e-3).all()
+        # score_thr 0: boxes come out (whether they are in original
+        # pixels is tests/test_engine/test_known_box_detector.py's job)
+        assert len(b) > 0 and torch.isfinite(b).all()
+        assert 'zoom_grid' not in s  # released after the unwarp
+        assert tuple(s.img_shape) == tuple(s.zoom_source_meta['img_shape'])
 
 
 def test_runner_checkpoint_is_tested_by_mmdet_tools_test(tiny_coco,

@@ -178,11 +178,18 @@ def ddp_run(tiny_coco, tmp_path_factory):
     start = _params(model)
     local = [_local_grads(model, b) for b in batches]
     whole = _local_grads(model, union)
+    # the same with every BN on its running statistics: the gap's cause
+    for m in model.modules():
+        if isinstance(m, torch.nn.modules.batchnorm._BatchNorm):
+            m.eval()
+    local_bn_eval = [_local_grads(model, b) for b in batches]
+    whole_bn_eval = _local_grads(model, union)
     for p in procs:
         p.join(timeout=300)
     assert all(p.exitcode == 0 for p in procs), [p.exitcode for p in procs]
     ranks = [torch.load(str(tmp / f'rank{r}.pt')) for r in range(2)]
-    return dict(ranks=ranks, start=start, local=local, union=whole)
+    return dict(ranks=ranks, start=start, local=local, union=whole,
+                local_bn_eval=local_bn_eval, union_bn_eval=whole_bn_eval)
 
 
 def _offset_names(grads: dict) -> list:
@@ -231,10 +238,13 @@ def test_parameters_after_the_step_agree_across_ranks(ddp_run):
     assert all('loss_zoom' in z['log_vars'] for z in zoom)
 
 
-def union_gap(ddp_run) -> dict:
-    """Relative L2 gap between the DDP gradient and the single-process
-    gradient on the union batch, for the OffsetNet and the detector."""
-    local, union = ddp_run['local'], ddp_run['union']
+def union_gap(ddp_run, bn: str = 'train') -> dict:
+    """Relative L2 gap between the DDP gradient (the mean of the ranks'
+    own, as ``test_offset_net_gradients_are_all_reduced`` shows) and the
+    single-process gradient on the union batch, for the OffsetNet and the
+    detector; ``bn='eval'``: every BN on its running statistics."""
+    suffix = '' if bn == 'train' else '_bn_eval'
+    local, union = ddp_run['local' + suffix], ddp_run['union' + suffix]
     out = {}
     for part, keep in (('offset_net', lambda n: n.startswith(OFFSET_PREFIX)),
                        ('detector', lambda n: not n.startswith(
@@ -247,13 +257,18 @@ def union_gap(ddp_run) -> dict:
     return out
 
 
-def test_union_batch_gap_is_measured(ddp_run, capsys):
+def test_union_batch_gap_is_bns_alone(ddp_run, capsys):
     """Not an equality (see the module docstring): the gap is printed for
-    the README, and must be finite."""
-    gap = union_gap(ddp_run)
+    the README. It is of the size the docstring states with BN's batch
+    statistics, and falls to float rounding without them: anything else
+    that differs between ranks (a loss normaliser, the zoom loss's mean,
+    a grid built from the other rank's images) would show there."""
+    gap, bn_eval = union_gap(ddp_run), union_gap(ddp_run, bn='eval')
     with capsys.disabled():
-        print(f'\nDDP vs union-batch gradient, relative L2 gap: {gap}')
-    assert all(v == v and v < 10 for v in gap.values())
+        print(f'\nDDP vs union-batch gradient, relative L2 gap: {gap}; '
+              f'BN in eval mode: {bn_eval}')
+    assert 1e-3 < gap['offset_net'] < 0.2 and 1e-3 < gap['detector'] < 0.1
+    assert bn_eval['offset_net'] < 1e-6 and bn_eval['detector'] < 1e-5
 
 
 def test_disabled_preprocessor_trains_under_ddp(ddp_run):

@@ -210,11 +210,42 @@ def test_trunk_loads_a_torchvision_resnet18(tmp_path, how):
     assert_trunk_is(net, state)
 
 
+def torchvision_resnet18_layout() -> dict:
+    """``torchvision.models.resnet18().state_dict()``'s names and shapes,
+    written out from torchvision's ``ResNet`` / ``BasicBlock`` (without
+    importing it): BN layers with ``num_batches_tracked``, a 1 x 1
+    ``downsample`` in the first block of layers 2-4, the 1000-way ``fc``."""
+    shapes = {'conv1.weight': (64, 3, 7, 7)}
+
+    def bn(name: str, channels: int) -> None:
+        for key in ('weight', 'bias', 'running_mean', 'running_var'):
+            shapes[f'{name}.{key}'] = (channels, )
+        shapes[f'{name}.num_batches_tracked'] = ()
+
+    bn('bn1', 64)
+    inplanes = 64
+    for layer, planes in enumerate((64, 128, 256, 512), start=1):
+        for block in range(2):
+            name = f'layer{layer}.{block}'
+            shapes[f'{name}.conv1.weight'] = (planes, inplanes, 3, 3)
+            bn(f'{name}.bn1', planes)
+            shapes[f'{name}.conv2.weight'] = (planes, planes, 3, 3)
+            bn(f'{name}.bn2', planes)
+            if block == 0 and layer > 1:
+                shapes[f'{name}.downsample.0.weight'] = (planes, inplanes, 1,
+                                                         1)
+                bn(f'{name}.downsample.1', planes)
+            inplanes = planes
+    shapes['fc.weight'], shapes['fc.bias'] = (1000, 512), (1000, )
+    gen = torch.Generator().manual_seed(4)
+    return {k: torch.tensor(7, dtype=torch.long) if k.endswith(
+        'num_batches_tracked') else torch.rand(v, generator=gen)
+        for k, v in shapes.items()}
+
+
 def test_trunk_loads_torchvisions_own_layout(tmp_path):
-    torchvision = pytest.importorskip('torchvision')
-    state = torchvision.models.resnet18(weights=None).state_dict()
-    state = {k: torch.rand_like(v) if v.is_floating_point() else v
-             for k, v in state.items()}
+    state = torchvision_resnet18_layout()
+    assert len(state) == 122  # torchvision's resnet18 state dict
     net = build(pretrained=save(state, tmp_path))
     net.init_weights()
     trunk = net.backbone.state_dict()
