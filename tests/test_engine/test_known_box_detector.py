@@ -1,0 +1,236 @@
+"""Every zoom method's predictions reach the evaluator in original-image
+pixels: a detector whose boxes are known, under a non-uniform zoom,
+through ``Runner.test()`` and ``CocoMetric``.
+
+``RedBlobOracle`` boxes every red blob of what it is fed (every tiny-set
+object has R >= 170, the sea R <= ~115), in the pixels of that input, as
+mmdet's heads predict: the zoomed canvas for ZoomDet and FOVEA, the zoomed
+features for ZoomDet-rb, the unzoomed (uniform) features for LZU. Whatever
+maps them back (the hook, the grid, the source's scale factor, the
+uniform canvas) must bring them onto the GT: AP50 > 0.9, where a missing
+or wrong mapping gives boxes that miss the small objects. The test
+pipeline resizes the 96 x 128 images by 1.5, so the scale factor is not 1.
+``ZoomRatioMetric`` shows the zoom is not the uniform resize.
+"""
+import copy
+import os.path as osp
+from typing import List, Optional
+
+import cv2
+import numpy as np
+import pytest
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+from mmdet.models.detectors import BaseDetector
+from mmdet.registry import MODELS
+from mmdet.structures import DetDataSample
+from mmengine.model import BaseModule
+from mmengine.runner import Runner
+from mmengine.structures import InstanceData
+from zoom_helpers import zoomdet_cfg
+
+REPO = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
+YOLO_ZOOM_CFG = ('configs/uav/visdrone/'
+                 'yolov8_s_zoomdet_syncbn_fast_8xb16-500e_visdrone.py')
+RED_THRESHOLD = 140.0
+TEST_SCALE = (192, 144)  # (w, h): 1.5 x the tiny images
+
+
+@MODELS.register_module(force=True)
+class ImageAsLevels(BaseModule):
+    """A stand-in backbone: level 0 is its input itself (stride 1), level 1
+    its 8 x 8 mean (stride 8), a smooth map to read offsets from."""
+
+    def __init__(self, init_cfg: Optional[dict] = None) -> None:
+        super().__init__(init_cfg=init_cfg)
+
+    def forward(self, inputs: torch.Tensor) -> tuple:
+        return inputs, F.avg_pool2d(inputs, 8, ceil_mode=True)
+
+
+@MODELS.register_module(force=True)
+class RedBlobOracle(BaseDetector):
+    """Boxes each 8-connected blob with R > 140 of the image, or of the
+    first level of ``backbone`` (the image, resampled by a feature zoom),
+    ``xyxy`` in the pixels of that map (pixel ``i`` covers ``[i, i + 1)``),
+    divided by ``scale_factor`` like a head's ``rescale``. The label is
+    read from the blob's mean green (boat white, swimmer orange, buoy red),
+    the score grows with its area (no ties)."""
+
+    def __init__(self, data_preprocessor: Optional[dict] = None,
+                 backbone: Optional[dict] = None,
+                 init_cfg: Optional[dict] = None) -> None:
+        super().__init__(data_preprocessor=data_preprocessor,
+                         init_cfg=init_cfg)
+        self.backbone = MODELS.build(backbone) if backbone else None
+
+    def extract_feat(self, batch_inputs: torch.Tensor) -> torch.Tensor:
+        if self.backbone is None:
+            return batch_inputs
+        return self.backbone(batch_inputs)[0]
+
+    def predict(self, batch_inputs: torch.Tensor,
+                batch_data_samples: List[DetDataSample],
+                rescale: bool = True) -> List[DetDataSample]:
+        pre = self.data_preprocessor
+        pixels = self.extract_feat(batch_inputs) * pre.std + pre.mean
+        red, green = (0, 1) if pre._channel_conversion else (2, 1)
+        for image, sample in zip(pixels, batch_data_samples):
+            h, w = sample.img_shape[:2]
+            r = image[red, :h, :w].detach().cpu().numpy()
+            g = image[green, :h, :w].detach().cpu().numpy()
+            count, blobs, stats, _ = cv2.connectedComponentsWithStats(
+                (r > RED_THRESHOLD).astype(np.uint8), connectivity=8)
+            boxes, scores, labels = [], [], []
+            for k in range(1, count):
+                x, y, bw, bh, area = stats[k]
+                boxes.append([x, y, x + bw, y + bh])
+                scores.append(area / (area + 100.0))
+                mean_g = float(g[blobs == k].mean())
+                labels.append(1 if mean_g > 180 else 2 if mean_g < 75 else 0)
+            boxes = torch.tensor(boxes, dtype=torch.float32).reshape(-1, 4)
+            if rescale:
+                sx, sy = sample.scale_factor
+                boxes = boxes / boxes.new_tensor([sx, sy, sx, sy])
+            sample.pred_instances = InstanceData(
+                bboxes=boxes, scores=torch.tensor(scores).float(),
+                labels=torch.tensor(labels, dtype=torch.long))
+        return batch_data_samples
+
+    def loss(self, *args, **kwargs):
+        raise NotImplementedError('RedBlobOracle does not train')
+
+    def _forward(self, *args, **kwargs):
+        raise NotImplementedError
+
+
+def kde(**kwargs) -> dict:
+    """FOVEA's KDE from the test GT (an oracle saliency: a strong zoom
+    onto every object)."""
+    return dict(dict(type='KDEGenerator', bandwidth=6.0, amplitude=4.0,
+                     learnable=False, lattice=(13, 17), jitter=0.0,
+                     test_saliency='gt'), **kwargs)
+
+
+def method_cfg(method: str, tiny_coco: dict, work_dir: str):
+    """The tiny FCOS config's data and preprocessor (caffe mean, std 1,
+    BGR) under ``method``'s zoom, with ``RedBlobOracle`` as the model."""
+    backbone = None
+    if method == 'zoomdet':
+        cfg = zoomdet_cfg('fcos', tiny_coco, work_dir, field='separable')
+    elif method == 'fovea':
+        cfg = zoomdet_cfg('fcos', tiny_coco, work_dir, zoom_generator=kde())
+    elif method == 'lzu':
+        cfg = zoomdet_cfg('fcos', tiny_coco, work_dir, zoom_generator=kde(),
+                          box_space='uniform')
+        backbone = dict(type='LZUBackbone',
+                        backbone=dict(type='ImageAsLevels'))
+    elif method == 'zoomdet-rb':
+        cfg = zoomdet_cfg('fcos', tiny_coco, work_dir, zoom_on='features')
+        backbone = dict(type='FeatureZoomBackbone', in_channels=3,
+                        offset_level=1, backbone=dict(type='ImageAsLevels'))
+    elif method == 'two-pass':
+        cfg = zoomdet_cfg('fcos', tiny_coco, work_dir,
+                          zoom_generator=kde(test_saliency='previous'))
+    else:
+        raise KeyError(method)
+    inner = dict(type='RedBlobOracle',
+                 data_preprocessor=cfg.model.data_preprocessor)
+    if backbone is not None:
+        inner['backbone'] = backbone
+    cfg.model = inner if method != 'two-pass' else dict(
+        type='TwoPassZoomDetector', detector=inner, first_pass='uniform',
+        score_thr=0.3)
+    for step in cfg.test_dataloader.dataset.pipeline:
+        if step['type'] == 'Resize':
+            step['scale'] = TEST_SCALE
+    cfg.test_evaluator = [cfg.test_evaluator, dict(type='ZoomRatioMetric')]
+    return cfg
+
+
+def perturb(model: nn.Module, method: str) -> None:
+    """A non-uniform learned zoom where the zoom is learned: random output
+    weights of ZoomDet's OffsetNet (separable: sampling densities, no
+    fold) and of ZoomDet-rb's offset convolution (on the 8 x 8 means)."""
+    gen = torch.Generator().manual_seed(0)
+    if method == 'zoomdet':
+        conv = model.data_preprocessor.zoom_generator.offset_net.offset_conv
+        scale = 0.05
+    elif method == 'zoomdet-rb':
+        conv = model.backbone.zoom_generator.offset_net.conv
+        scale = 2e-4
+    else:
+        return
+    with torch.no_grad():
+        conv.weight.copy_(torch.randn(conv.weight.shape, generator=gen)
+                          * scale)
+
+
+@pytest.mark.parametrize('method', ['zoomdet', 'fovea', 'two-pass', 'lzu',
+                                    'zoomdet-rb'])
+def test_known_boxes_come_back_in_original_pixels(method, tiny_coco,
+                                                  tmp_path):
+    cfg = method_cfg(method, tiny_coco, str(tmp_path))
+    runner = Runner.from_cfg(copy.deepcopy(cfg))
+    perturb(runner.model, method)
+    metrics = runner.test()
+    assert metrics['coco/bbox_mAP_50'] > 0.9, metrics
+    # the zoom is not the uniform resize (LZU's and FOVEA's KDE magnify
+    # the objects; ZoomDet's random fields move them both ways)
+    ratio = metrics['zoom/ZRbox_s']
+    assert abs(ratio - 1.0) > 0.1, metrics
+
+
+def test_yolo_preprocessors_known_boxes_come_back_in_original_pixels(
+        tiny_coco, tmp_path):
+    """The shipped VisDrone YOLOv8 ZoomDet config's data and test loop
+    (mmyolo's letterbox: ``pad_param``) with ``RedBlobOracle`` behind
+    ``ZoomDetYOLOv5DataPreprocessor`` and a perturbed OffsetNet."""
+    pytest.importorskip('mmyolo', reason='mmyolo is the optional yolo '
+                        'extra (pip install -e .[yolo]); not installed')
+    from mmengine.config import Config
+    from mmengine.registry import init_default_scope
+    init_default_scope('mmyolo')
+    try:
+        cfg = Config.fromfile(osp.join(REPO, YOLO_ZOOM_CFG))
+        pre = cfg.model.data_preprocessor
+        pre.offset_net = dict(type='OffsetNet', base_channels=16)
+        cfg.model = dict(type='mmdet.RedBlobOracle', data_preprocessor=pre)
+        cfg.work_dir = str(tmp_path)
+        loader = cfg.test_dataloader
+        loader.dataset.update(
+            data_root=tiny_coco['data_root'], ann_file=tiny_coco['ann_file'],
+            data_prefix=dict(img=tiny_coco['img_prefix']),
+            metainfo=dict(classes=tiny_coco['classes']))
+        for step in loader.dataset.pipeline:  # mmyolo's 640 x 640 at 192
+            for key in ('img_scale', 'scale'):
+                if key in step:
+                    step[key] = (192, 192)
+        loader.update(batch_size=2, num_workers=0, persistent_workers=False,
+                      pin_memory=False)
+        ann = osp.join(tiny_coco['data_root'], tiny_coco['ann_file'])
+        for metric in cfg.test_evaluator:
+            if 'ann_file' in metric:
+                metric.ann_file = ann
+        cfg.train_dataloader = cfg.train_cfg = cfg.optim_wrapper = None
+        cfg.val_cfg = cfg.val_dataloader = cfg.val_evaluator = None
+        cfg.param_scheduler = None
+        cfg.custom_hooks = [h for h in cfg.custom_hooks
+                            if h['type'].endswith('BoxWarpHook')]
+        cfg.env_cfg.dist_cfg = dict(backend='gloo')
+        cfg.load_from = None
+        runner = Runner.from_cfg(Config(cfg.to_dict(),
+                                        format_python_code=False))
+        conv = runner.model.data_preprocessor.zoom_generator.offset_net \
+            .offset_conv
+        gen = torch.Generator().manual_seed(0)
+        with torch.no_grad():
+            conv.weight.copy_(torch.randn(conv.weight.shape, generator=gen)
+                              * 0.05)
+        metrics = runner.test()
+    finally:
+        init_default_scope('mmdet')
+    assert metrics['coco/bbox_mAP_50'] > 0.9, metrics
+    ratios = [v for k, v in metrics.items() if k.endswith('ZRbox_s')]
+    assert ratios and abs(ratios[0] - 1.0) > 0.05, metrics
