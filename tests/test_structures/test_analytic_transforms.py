@@ -20,7 +20,7 @@ import pytest
 import torch
 from zoom_fields import radial_zoom_offsets
 
-from zoomdet_mm.structures import ZoomGrid
+from zoomdet_mm.structures import ZoomGrid, sort_corners
 
 
 def affine_grid(matrix, shift, out_shape, separable: bool = False):
@@ -192,7 +192,9 @@ def test_separable_density_is_its_piecewise_linear_map(separable_search):
                    99.0])
     vs = np.linspace(0.5, 69.5, len(us))
     source = torch.tensor(np.stack([us, vs], 1).reshape(-1, 4)).float()
-    exact = zoom.to_zoomed([source], mode='exact')[0].double().numpy()
+    # min_size 0: boxes narrower than a canvas pixel are not held
+    exact = zoom.to_zoomed([source], mode='exact',
+                           min_size=0.0)[0].double().numpy()
     want = np.stack([density_inverse(us), vs / 2.0], 1).reshape(-1, 4)
     np.testing.assert_allclose(exact, want, atol=1e-4)
     # nearest: the canvas corner whose mapped position is nearest, per
@@ -200,7 +202,8 @@ def test_separable_density_is_its_piecewise_linear_map(separable_search):
     corners = density_map(np.arange(61.0))
     nearest_x = np.abs(corners[None, :] - us[:, None]).argmin(1)
     nearest_y = np.round(vs / 2.0)
-    got = zoom.to_zoomed([source], mode='nearest')[0].double().numpy()
+    got = zoom.to_zoomed([source], mode='nearest',
+                         min_size=0.0)[0].double().numpy()
     np.testing.assert_array_equal(
         got, np.stack([nearest_x, nearest_y], 1).reshape(-1, 4))
 
@@ -229,14 +232,17 @@ def bilinear_map(nodes: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
             + (1 - s) * t * nodes[y0 + 1, x0] + s * t * nodes[y0 + 1, x0 + 1])
 
 
-def radial_case():
+def radial_case(margin: float = 10.0):
+    """The zoom, and 150 boxes' corners at least ``margin`` source px
+    inside the 320 x 240 source."""
     src, out = (240, 320), (48, 64)
     offsets = radial_zoom_offsets((24, 32), [(-0.3, -0.2), (0.4, 0.3)],
                                   strength=0.5, sigma=0.25)
     zoom = ZoomGrid.from_offsets(offsets, src, out)
     gen = torch.Generator().manual_seed(5)
     points = torch.rand(300, 2, generator=gen, dtype=torch.float64) * \
-        torch.tensor([300.0, 220.0], dtype=torch.float64) + 10.0
+        torch.tensor([320.0 - 2 * margin, 240.0 - 2 * margin],
+                     dtype=torch.float64) + margin
     # as boxes with sorted corners: the box transform maps them as they are
     first, second = points[0::2], points[1::2]
     boxes = torch.cat([torch.minimum(first, second),
@@ -245,7 +251,9 @@ def radial_case():
 
 
 def test_radial_nearest_is_the_brute_force_nearest_corner():
-    zoom, queries = radial_case()
+    """Queries over the whole source: the border corners too, which the
+    linear extension places."""
+    zoom, queries = radial_case(margin=0.0)
     nodes = extended_centres(zoom)
     j, i = torch.meshgrid(torch.arange(65.0, dtype=torch.float64),
                           torch.arange(49.0, dtype=torch.float64),
@@ -260,12 +268,13 @@ def test_radial_nearest_is_the_brute_force_nearest_corner():
     gap = distance.gather(1, picked[:, None])[:, 0] - distance.min(1).values
     assert (gap <= 1e-6).all()
     assert (picked == best).float().mean() > 0.99
-    # the box transform moves each corner there (min_size 0: no hold)
+    # the box transform moves each corner there (min_size 0: no hold;
+    # two corners that cross on the canvas are sorted)
     boxes = queries.float().reshape(-1, 4)
     zoomed = zoom.to_zoomed([boxes], mode='nearest', min_size=0.0)[0]
-    torch.testing.assert_close(zoomed.double(),
-                               lattice[picked].reshape(-1, 4), atol=0,
-                               rtol=0)
+    torch.testing.assert_close(
+        zoomed.double(), sort_corners(lattice[picked].reshape(-1, 4)),
+        atol=0, rtol=0)
 
 
 def test_radial_exact_is_the_brute_force_preimage():
