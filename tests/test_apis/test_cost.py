@@ -1,8 +1,10 @@
 """Timing helpers of zoomdet_mm.apis.cost."""
-import pytest
+from types import SimpleNamespace
 
+import pytest
 from zoomdet_mm.apis import (allocator_settings, paired_ratio_quartiles,
                              round_robin_samples, time_round_robin)
+from zoomdet_mm.apis import cost
 from zoomdet_mm.apis.cost import ALLOCATOR_VARIABLES
 
 
@@ -24,12 +26,15 @@ def test_allocator_settings_are_the_allocator_variables_set(monkeypatch):
 class FakeMachine:
     """A clock that only moves when a step runs: step ``name``'s ``k``-th
     call (warm-up included) takes ``durations[name](k)`` seconds. Records
-    the order of the calls."""
+    the order of the calls. Stands in for ``cost``'s ``time`` module (the
+    timer reads ``time.perf_counter``), so nothing else sees it."""
 
-    def __init__(self, durations):
+    def __init__(self, durations, monkeypatch):
         self.now = 0.0
         self.calls = []
         self.durations = durations
+        monkeypatch.setattr(cost, 'time',
+                            SimpleNamespace(perf_counter=self.clock))
 
     def clock(self) -> float:
         return self.now
@@ -45,27 +50,25 @@ class FakeMachine:
         return {name: self.step(name) for name in self.durations}
 
 
-def test_round_robin_flips_the_order_and_leaves_warmup_untimed():
+def test_round_robin_flips_the_order_and_leaves_warmup_untimed(monkeypatch):
     # each call of A takes 1 s more than the last (a warm-up effect),
     # each of B 10 s
-    machine = FakeMachine({'A': lambda k: 1.0 + k, 'B': lambda k: 10.0})
-    samples = round_robin_samples(machine.steps(), repeat=3, warmup=2,
-                                  clock=machine.clock)
+    machine = FakeMachine({'A': lambda k: 1.0 + k, 'B': lambda k: 10.0},
+                          monkeypatch)
+    samples = round_robin_samples(machine.steps(), repeat=3, warmup=2)
     # two untimed calls of each, then A B, B A, A B
     assert machine.calls == ['A', 'A', 'B', 'B',
                              'A', 'B', 'B', 'A', 'A', 'B']
     assert samples == {'A': [3.0, 4.0, 5.0], 'B': [10.0, 10.0, 10.0]}
 
 
-def test_round_robin_medians_and_a_single_round():
+def test_round_robin_medians_and_a_single_round(monkeypatch):
     machine = FakeMachine({'A': lambda k: [9.0, 2.0, 7.0, 3.0][k],
-                           'B': lambda k: 0.5})
-    medians = time_round_robin(machine.steps(), repeat=3, warmup=1,
-                               clock=machine.clock)
+                           'B': lambda k: 0.5}, monkeypatch)
+    medians = time_round_robin(machine.steps(), repeat=3, warmup=1)
     assert medians == {'A': 3.0, 'B': 0.5}  # median of 2, 7, 3
-    one = FakeMachine({'A': lambda k: 2.0, 'B': lambda k: 5.0})
-    samples = round_robin_samples(one.steps(), repeat=1, warmup=0,
-                                  clock=one.clock)
+    one = FakeMachine({'A': lambda k: 2.0, 'B': lambda k: 5.0}, monkeypatch)
+    samples = round_robin_samples(one.steps(), repeat=1, warmup=0)
     assert one.calls == ['A', 'B'] and samples == {'A': [2.0], 'B': [5.0]}
     assert paired_ratio_quartiles(samples['B'], samples['A']) == [2.5] * 3
 

@@ -4,11 +4,14 @@ through ``Runner.test()`` and ``CocoMetric``.
 
 ``RedBlobOracle`` boxes every red blob of what it is fed (every tiny-set
 object has R >= 170, the sea R <= ~115), in the pixels of that input, as
-mmdet's heads predict: the zoomed canvas for ZoomDet and FOVEA, the zoomed
-features for ZoomDet-rb, the unzoomed (uniform) features for LZU. Whatever
-maps them back (the hook, the grid, the source's scale factor, the
-uniform canvas) must bring them onto the GT: AP50 > 0.9, where a missing
-or wrong mapping gives boxes that miss the small objects. The test
+mmdet's heads predict: the zoomed canvas for ZoomDet and FOVEA (zoomed
+space), the zoomed features for ZoomDet-rb, the unzoomed (uniform)
+features for LZU. For FOVEA's original-space training the head itself
+must map its boxes to the uniform canvas, so there the oracle is a
+``FoveaFCOSHead`` fed blob maps (``RedBlobFoveaHead``). Whatever maps the
+boxes back (the hook, the grid, FOVEA's head, the source's scale factor,
+the uniform canvas) must bring them onto the GT: AP50 > 0.9, where a
+missing or wrong mapping gives boxes that miss the small objects. The test
 pipeline resizes the 96 x 128 images by 1.5, so the scale factor is not 1.
 ``ZoomRatioMetric`` shows the zoom is not the uniform resize.
 """
@@ -30,11 +33,33 @@ from mmengine.runner import Runner
 from mmengine.structures import InstanceData
 from zoom_helpers import zoomdet_cfg
 
+from zoomdet_mm.models import FoveaFCOSHead
+
 REPO = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
 YOLO_ZOOM_CFG = ('configs/uav/visdrone/'
                  'yolov8_s_zoomdet_syncbn_fast_8xb16-500e_visdrone.py')
 RED_THRESHOLD = 140.0
 TEST_SCALE = (192, 144)  # (w, h): 1.5 x the tiny images
+
+
+def red_blobs(red: torch.Tensor, green: torch.Tensor):
+    """The 8-connected blobs with ``red > 140`` of one ``(H, W)`` map:
+    ``(N, 4)`` xyxy boxes in its pixels (pixel ``i`` covers
+    ``[i, i + 1)``), their ``(N,)`` areas in pixels and labels, read from
+    the blob's mean green (boat white, swimmer orange, buoy red)."""
+    r, g = red.detach().cpu().numpy(), green.detach().cpu().numpy()
+    count, blobs, stats, _ = cv2.connectedComponentsWithStats(
+        (r > RED_THRESHOLD).astype(np.uint8), connectivity=8)
+    boxes, areas, labels = [], [], []
+    for k in range(1, count):
+        x, y, bw, bh, area = stats[k]
+        boxes.append([x, y, x + bw, y + bh])
+        areas.append(float(area))
+        mean_g = float(g[blobs == k].mean())
+        labels.append(1 if mean_g > 180 else 2 if mean_g < 75 else 0)
+    return (torch.tensor(boxes, dtype=torch.float32).reshape(-1, 4),
+            torch.tensor(areas, dtype=torch.float32),
+            torch.tensor(labels, dtype=torch.long))
 
 
 @MODELS.register_module(force=True)
@@ -78,24 +103,13 @@ class RedBlobOracle(BaseDetector):
         red, green = (0, 1) if pre._channel_conversion else (2, 1)
         for image, sample in zip(pixels, batch_data_samples):
             h, w = sample.img_shape[:2]
-            r = image[red, :h, :w].detach().cpu().numpy()
-            g = image[green, :h, :w].detach().cpu().numpy()
-            count, blobs, stats, _ = cv2.connectedComponentsWithStats(
-                (r > RED_THRESHOLD).astype(np.uint8), connectivity=8)
-            boxes, scores, labels = [], [], []
-            for k in range(1, count):
-                x, y, bw, bh, area = stats[k]
-                boxes.append([x, y, x + bw, y + bh])
-                scores.append(area / (area + 100.0))
-                mean_g = float(g[blobs == k].mean())
-                labels.append(1 if mean_g > 180 else 2 if mean_g < 75 else 0)
-            boxes = torch.tensor(boxes, dtype=torch.float32).reshape(-1, 4)
+            boxes, areas, labels = red_blobs(image[red, :h, :w],
+                                             image[green, :h, :w])
             if rescale:
                 sx, sy = sample.scale_factor
                 boxes = boxes / boxes.new_tensor([sx, sy, sx, sy])
             sample.pred_instances = InstanceData(
-                bboxes=boxes, scores=torch.tensor(scores).float(),
-                labels=torch.tensor(labels, dtype=torch.long))
+                bboxes=boxes, scores=areas / (areas + 100.0), labels=labels)
         return batch_data_samples
 
     def loss(self, *args, **kwargs):
@@ -103,6 +117,49 @@ class RedBlobOracle(BaseDetector):
 
     def _forward(self, *args, **kwargs):
         raise NotImplementedError
+
+
+@MODELS.register_module(force=True)
+class RedBlobFoveaHead(FoveaFCOSHead):
+    """``FoveaFCOSHead`` whose maps are an oracle's, so that its own
+    prediction path (FCOS's decoding at its points, then FOVEA's map ``u``
+    from the zoomed canvas to the uniform one) is what is tested: one
+    level at stride 1 (the zoomed image, ``ImageAsLevels``' level 0), and
+    for each red blob of it (``red_blobs``) the point at its box centre
+    scores its class (the larger the blob, the higher: no ties) with the
+    distances to the box's edges; every other point scores ~0.
+
+    Args:
+        mean, std: the data preprocessor's, to read the pixels back.
+        red: the channel of red in the canvas (2: BGR).
+    """
+
+    def __init__(self, mean: List[float], std: List[float], red: int = 2,
+                 **kwargs) -> None:
+        super().__init__(strides=(1, ), regress_ranges=((-1, 1e8), ),
+                         stacked_convs=0, feat_channels=4, norm_cfg=None,
+                         **kwargs)
+        self.pixel_mean = torch.tensor(mean).view(-1, 1, 1)
+        self.pixel_std = torch.tensor(std).view(-1, 1, 1)
+        self.red = red
+
+    def forward(self, x: tuple) -> tuple:
+        pixels = x[0] * self.pixel_std + self.pixel_mean
+        b, _, h, w = pixels.shape
+        cls = pixels.new_full((b, self.num_classes, h, w), -10.0)
+        dist = pixels.new_zeros((b, 4, h, w))
+        for i in range(b):
+            boxes, areas, labels = red_blobs(pixels[i, self.red],
+                                             pixels[i, 1])
+            for (x0, y0, x1, y1), area, label in zip(boxes.tolist(),
+                                                     areas, labels):
+                # the point (j + 0.5, k + 0.5) of FCOS's stride-1 level
+                j, k = int(x0 + x1) // 2, int(y0 + y1) // 2
+                cls[i, label, k, j] = 4.0 + float(area) / 100.0
+                dist[i, :, k, j] = torch.tensor(
+                    [j + 0.5 - x0, k + 0.5 - y0, x1 - j - 0.5,
+                     y1 - k - 0.5])
+        return [cls], [dist], [pixels.new_full((b, 1, h, w), 10.0)]
 
 
 def kde(**kwargs) -> dict:
@@ -121,6 +178,9 @@ def method_cfg(method: str, tiny_coco: dict, work_dir: str):
         cfg = zoomdet_cfg('fcos', tiny_coco, work_dir, field='separable')
     elif method == 'fovea':
         cfg = zoomdet_cfg('fcos', tiny_coco, work_dir, zoom_generator=kde())
+    elif method == 'fovea-original':
+        cfg = zoomdet_cfg('fcos', tiny_coco, work_dir, zoom_generator=kde(),
+                          box_space='uniform')
     elif method == 'lzu':
         cfg = zoomdet_cfg('fcos', tiny_coco, work_dir, zoom_generator=kde(),
                           box_space='uniform')
@@ -135,10 +195,20 @@ def method_cfg(method: str, tiny_coco: dict, work_dir: str):
                           zoom_generator=kde(test_saliency='previous'))
     else:
         raise KeyError(method)
-    inner = dict(type='RedBlobOracle',
-                 data_preprocessor=cfg.model.data_preprocessor)
+    pre = cfg.model.data_preprocessor
+    inner = dict(type='RedBlobOracle', data_preprocessor=pre)
     if backbone is not None:
         inner['backbone'] = backbone
+    if method == 'fovea-original':  # the head predicts, as in FCOS
+        inner = dict(
+            type='FCOS', data_preprocessor=pre,
+            backbone=dict(type='ImageAsLevels'), neck=None,
+            bbox_head=dict(type='RedBlobFoveaHead', num_classes=3,
+                           in_channels=3, mean=pre.mean, std=pre.std,
+                           red=0 if pre.get('bgr_to_rgb') else 2),
+            test_cfg=dict(nms_pre=1000, min_bbox_size=0, score_thr=0.5,
+                          nms=dict(type='nms', iou_threshold=0.6),
+                          max_per_img=100))
     cfg.model = inner if method != 'two-pass' else dict(
         type='TwoPassZoomDetector', detector=inner, first_pass='uniform',
         score_thr=0.3)
@@ -167,8 +237,8 @@ def perturb(model: nn.Module, method: str) -> None:
                           * scale)
 
 
-@pytest.mark.parametrize('method', ['zoomdet', 'fovea', 'two-pass', 'lzu',
-                                    'zoomdet-rb'])
+@pytest.mark.parametrize('method', ['zoomdet', 'fovea', 'fovea-original',
+                                    'two-pass', 'lzu', 'zoomdet-rb'])
 def test_known_boxes_come_back_in_original_pixels(method, tiny_coco,
                                                   tmp_path):
     cfg = method_cfg(method, tiny_coco, str(tmp_path))

@@ -34,14 +34,12 @@ def sync(device: str) -> None:
 
 
 def round_robin_samples(fns: Dict[str, Callable[[], object]], repeat: int,
-                        device: str = 'cpu', warmup: int = 1, *,
-                        clock: Callable[[], float] = time.perf_counter
+                        device: str = 'cpu', warmup: int = 1
                         ) -> Dict[str, List[float]]:
     """Seconds of each call of each step, ``repeat`` calls each, the steps
     run in turns whose order flips every round (A B, B A, ...), so a drift
     of the machine hits every step alike and round ``k``'s calls are
-    neighbours in time; ``warmup`` untimed calls of each first. ``clock``
-    reads the time in seconds (a fake one in tests)."""
+    neighbours in time; ``warmup`` untimed calls of each first."""
     for fn in fns.values():
         for _ in range(warmup):
             fn()
@@ -50,21 +48,20 @@ def round_robin_samples(fns: Dict[str, Callable[[], object]], repeat: int,
     for _ in range(repeat):
         for name in order:
             sync(device)
-            start = clock()
+            start = time.perf_counter()
             fns[name]()
             sync(device)
-            times[name].append(clock() - start)
+            times[name].append(time.perf_counter() - start)
         order.reverse()
     return times
 
 
 def time_round_robin(fns: Dict[str, Callable[[], object]], repeat: int,
-                     device: str = 'cpu', warmup: int = 1, *,
-                     clock: Callable[[], float] = time.perf_counter
+                     device: str = 'cpu', warmup: int = 1
                      ) -> Dict[str, float]:
     """Median seconds of each step, timed by ``round_robin_samples``."""
     return {k: statistics.median(v) for k, v in round_robin_samples(
-        fns, repeat, device, warmup, clock=clock).items()}
+        fns, repeat, device, warmup).items()}
 
 
 def paired_ratio_quartiles(numerator: List[float],
