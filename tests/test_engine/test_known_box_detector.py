@@ -26,19 +26,22 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 from mmdet.models.detectors import BaseDetector
-from mmdet.registry import MODELS
+from mmdet.registry import METRICS, MODELS
 from mmdet.structures import DetDataSample
+from mmengine.evaluator import BaseMetric
 from mmengine.model import BaseModule
 from mmengine.runner import Runner
 from mmengine.structures import InstanceData
-from zoom_helpers import zoomdet_cfg
+from zoom_helpers import boxes_of, zoomdet_cfg
 
 from zoomdet_mm.models import FoveaFCOSHead
+from zoomdet_mm.structures import original_box_ratios
 
 REPO = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
 YOLO_ZOOM_CFG = ('configs/uav/visdrone/'
                  'yolov8_s_zoomdet_syncbn_fast_8xb16-500e_visdrone.py')
 RED_THRESHOLD = 140.0
+UNIFORM_BOXES = ('lzu', 'fovea-original')  # box_space='uniform'
 TEST_SCALE = (192, 144)  # (w, h): 1.5 x the tiny images
 
 
@@ -162,6 +165,24 @@ class RedBlobFoveaHead(FoveaFCOSHead):
         return [cls], [dist], [pixels.new_full((b, 1, h, w), 10.0)]
 
 
+@METRICS.register_module(force=True)
+class BoxRatioSpread(BaseMetric):
+    """``ZRbox_dev``: the mean ``|ratio - 1|`` of the GT boxes' box ratios
+    that the hook puts on each sample (``zoom_gt_ratios``), so a zoom that
+    magnifies some objects and shrinks others, whose mean ``ZRbox`` is
+    near 1, still shows it is not the uniform resize."""
+
+    default_prefix: Optional[str] = 'spread'
+
+    def process(self, data_batch: dict, data_samples: List[dict]) -> None:
+        for sample in data_samples:
+            self.results.append(torch.as_tensor(
+                sample['zoom_gt_ratios']['box']).float().reshape(-1))
+
+    def compute_metrics(self, results: list) -> dict:
+        return dict(ZRbox_dev=float((torch.cat(results) - 1).abs().mean()))
+
+
 def kde(**kwargs) -> dict:
     """FOVEA's KDE from the test GT (an oracle saliency: a strong zoom
     onto every object)."""
@@ -189,7 +210,8 @@ def method_cfg(method: str, tiny_coco: dict, work_dir: str):
     elif method == 'zoomdet-rb':
         cfg = zoomdet_cfg('fcos', tiny_coco, work_dir, zoom_on='features')
         backbone = dict(type='FeatureZoomBackbone', in_channels=3,
-                        offset_level=1, backbone=dict(type='ImageAsLevels'))
+                        offset_level=1, field='separable',
+                        backbone=dict(type='ImageAsLevels'))
     elif method == 'two-pass':
         cfg = zoomdet_cfg('fcos', tiny_coco, work_dir,
                           zoom_generator=kde(test_saliency='previous'))
@@ -215,21 +237,24 @@ def method_cfg(method: str, tiny_coco: dict, work_dir: str):
     for step in cfg.test_dataloader.dataset.pipeline:
         if step['type'] == 'Resize':
             step['scale'] = TEST_SCALE
-    cfg.test_evaluator = [cfg.test_evaluator, dict(type='ZoomRatioMetric')]
+    cfg.test_evaluator = [cfg.test_evaluator, dict(type='ZoomRatioMetric'),
+                          dict(type='BoxRatioSpread')]
     return cfg
 
 
 def perturb(model: nn.Module, method: str) -> None:
     """A non-uniform learned zoom where the zoom is learned: random output
     weights of ZoomDet's OffsetNet (separable: sampling densities, no
-    fold) and of ZoomDet-rb's offset convolution (on the 8 x 8 means)."""
+    fold) and of ZoomDet-rb's offset convolution (on the 8 x 8 means,
+    separable too). A random free offset field folds (0.01 here gives
+    ZoomDet ZR_s 0.27): no mapping could then bring the boxes back."""
     gen = torch.Generator().manual_seed(0)
     if method == 'zoomdet':
         conv = model.data_preprocessor.zoom_generator.offset_net.offset_conv
         scale = 0.05
     elif method == 'zoomdet-rb':
         conv = model.backbone.zoom_generator.offset_net.conv
-        scale = 2e-4
+        scale = 1e-2
     else:
         return
     with torch.no_grad():
@@ -246,10 +271,28 @@ def test_known_boxes_come_back_in_original_pixels(method, tiny_coco,
     perturb(runner.model, method)
     metrics = runner.test()
     assert metrics['coco/bbox_mAP_50'] > 0.9, metrics
-    # the zoom is not the uniform resize (LZU's and FOVEA's KDE magnify
-    # the objects; ZoomDet's random fields move them both ways)
-    ratio = metrics['zoom/ZRbox_s']
-    assert abs(ratio - 1.0) > 0.1, metrics
+    # the zoom is not the uniform resize (FOVEA's KDE on the GT magnifies
+    # the objects; the random fields move them by ~9-20 %)
+    if method in UNIFORM_BOXES:
+        # the metric reads the boxes' grid, the uniform resize here
+        assert metrics['zoom/ZRbox_s'] == 1.0
+        assert image_zoom_ratio(runner) > 1.2
+    else:
+        assert metrics['spread/ZRbox_dev'] > 0.05, metrics
+
+
+def image_zoom_ratio(runner: Runner) -> float:
+    """The mean box ratio of the first test batch's GT under the image's
+    zoom (each sample's ``zoom_feature_grid``) for the methods whose boxes
+    stay in the uniform canvas."""
+    batch = next(iter(runner.test_dataloader))
+    with torch.no_grad():
+        data = runner.model.data_preprocessor(batch, False)
+    ratios = [original_box_ratios(
+        s.zoom_feature_grid, boxes_of(s.gt_instances),
+        s.zoom_source_meta['scale_factor'])['box']
+        for s in data['data_samples']]
+    return float(torch.cat(ratios).mean())
 
 
 def test_yolo_preprocessors_known_boxes_come_back_in_original_pixels(
@@ -265,7 +308,8 @@ def test_yolo_preprocessors_known_boxes_come_back_in_original_pixels(
     try:
         cfg = Config.fromfile(osp.join(REPO, YOLO_ZOOM_CFG))
         pre = cfg.model.data_preprocessor
-        pre.offset_net = dict(type='OffsetNet', base_channels=16)
+        pre.update(offset_net=dict(type='OffsetNet', base_channels=16),
+                   field='separable')  # a random free field folds
         cfg.model = dict(type='mmdet.RedBlobOracle', data_preprocessor=pre)
         cfg.work_dir = str(tmp_path)
         loader = cfg.test_dataloader
@@ -283,6 +327,7 @@ def test_yolo_preprocessors_known_boxes_come_back_in_original_pixels(
         for metric in cfg.test_evaluator:
             if 'ann_file' in metric:
                 metric.ann_file = ann
+        cfg.test_evaluator.append(dict(type='mmdet.BoxRatioSpread'))
         cfg.train_dataloader = cfg.train_cfg = cfg.optim_wrapper = None
         cfg.val_cfg = cfg.val_dataloader = cfg.val_evaluator = None
         cfg.param_scheduler = None
@@ -297,10 +342,10 @@ def test_yolo_preprocessors_known_boxes_come_back_in_original_pixels(
         gen = torch.Generator().manual_seed(0)
         with torch.no_grad():
             conv.weight.copy_(torch.randn(conv.weight.shape, generator=gen)
-                              * 0.05)
+                              * 2.0)
         metrics = runner.test()
     finally:
         init_default_scope('mmdet')
     assert metrics['coco/bbox_mAP_50'] > 0.9, metrics
-    ratios = [v for k, v in metrics.items() if k.endswith('ZRbox_s')]
-    assert ratios and abs(ratios[0] - 1.0) > 0.05, metrics
+    # the preset's field saturates: x2 the weights gives ~0.048
+    assert metrics['spread/ZRbox_dev'] > 0.03, metrics
