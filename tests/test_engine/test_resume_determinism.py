@@ -16,6 +16,8 @@ from mmengine.registry import HOOKS
 from mmengine.runner import Runner
 from zoom_helpers import zoomdet_cfg
 
+import zoomdet_mm  # noqa: F401  (registers the plugin's modules)
+
 OFFSET_PREFIX = 'data_preprocessor.zoom_generator.offset_net.'
 MAX_ITERS, RESUME_AT = 10, 5
 

@@ -11,6 +11,8 @@ fails; so does a zoom loss whose gradient points the wrong way.
 from mmengine.runner import Runner
 from zoom_helpers import zoomdet_cfg
 
+import zoomdet_mm  # noqa: F401  (registers the plugin's modules)
+
 ITERS = 20
 MARGIN = 1.05
 
