@@ -10,8 +10,8 @@ features for LZU. For FOVEA's original-space training the head itself
 must map its boxes to the uniform canvas, so there the oracle is a
 ``FoveaFCOSHead`` fed blob maps (``RedBlobFoveaHead``). Whatever maps the
 boxes back (the hook, the grid, FOVEA's head, the source's scale factor,
-the uniform canvas) must bring them onto the GT: AP50 > 0.9, where a
-missing or wrong mapping gives boxes that miss the small objects. The test
+the uniform canvas) must bring them onto the GT: AP50 and AP75 > 0.9,
+where a missing or wrong mapping gives boxes that miss the small objects. The test
 pipeline resizes the 96 x 128 images by 1.5, so the scale factor is not 1.
 ``ZoomRatioMetric`` shows the zoom is not the uniform resize.
 """
@@ -270,7 +270,11 @@ def test_known_boxes_come_back_in_original_pixels(method, tiny_coco,
     runner = Runner.from_cfg(copy.deepcopy(cfg))
     perturb(runner.model, method)
     metrics = runner.test()
+    # AP75 too: a box left in the zoomed canvas, ~10 % larger per side
+    # around its object, still overlaps it by IoU > 0.5 (FOVEA's head
+    # without its map u: AP50 1.0, AP75 0.29)
     assert metrics['coco/bbox_mAP_50'] > 0.9, metrics
+    assert metrics['coco/bbox_mAP_75'] > 0.9, metrics
     # the zoom is not the uniform resize (FOVEA's KDE on the GT magnifies
     # the objects; the random fields move them by ~9-20 %)
     if method in UNIFORM_BOXES:
@@ -347,5 +351,6 @@ def test_yolo_preprocessors_known_boxes_come_back_in_original_pixels(
     finally:
         init_default_scope('mmdet')
     assert metrics['coco/bbox_mAP_50'] > 0.9, metrics
+    assert metrics['coco/bbox_mAP_75'] > 0.9, metrics
     # the preset's field saturates: x2 the weights gives ~0.048
     assert metrics['spread/ZRbox_dev'] > 0.03, metrics

@@ -19,8 +19,12 @@ MARGIN = 1.05
 
 def test_zoom_loss_alone_raises_the_small_boxes_zoom_ratio(tiny_coco,
                                                            tmp_path):
+    # a narrow OffsetNet (the default trunk is most of the step's time);
+    # the separable field cannot fold, where the free one, pushed by the
+    # loss alone, folded onto ZR_s = 0 in 20 steps
     cfg = zoomdet_cfg('retinanet', tiny_coco, str(tmp_path),
-                      detection_grad=False)
+                      detection_grad=False, field='separable',
+                      offset_net=dict(type='OffsetNet', base_channels=16))
     cfg.train_cfg.update(max_iters=ITERS, val_begin=ITERS + 1,
                          val_interval=ITERS + 1)
     cfg.default_hooks.checkpoint.interval = ITERS + 1  # no checkpoint
