@@ -67,7 +67,6 @@ def assert_same_weights(a: Dict[str, torch.Tensor],
 def test_two_runs_are_bitwise_equal_and_a_resumed_run_continues(
         tiny_coco, tmp_path):
     first = train(tiny_coco, str(tmp_path / 'first'), 'first')
-    second = train(tiny_coco, str(tmp_path / 'second'), 'second')
     logs = _RecordLosses.logs
     assert sorted(logs['first']) == list(range(1, MAX_ITERS + 1))
     # training moved the zoom: the runs could differ in the OffsetNet
@@ -78,8 +77,6 @@ def test_two_runs_are_bitwise_equal_and_a_resumed_run_continues(
                            for k in offsets)
     assert any(first[k].abs().sum() > 0 for k in offsets
                if k.endswith('offset_conv.weight'))
-    assert logs['second'] == logs['first']
-    assert_same_weights(second, first)
 
     resumed = train(tiny_coco, str(tmp_path / 'resumed'), 'resumed',
                     resume_from=osp.join(tmp_path, 'first',
@@ -92,3 +89,8 @@ def test_two_runs_are_bitwise_equal_and_a_resumed_run_continues(
     assert [logs['resumed'][i] for i in sorted(logs['resumed'])] == want
     assert 'loss_zoom' in want[0]
     assert_same_weights(resumed, first)
+
+    # a second run from scratch: the same losses and weights, bitwise
+    second = train(tiny_coco, str(tmp_path / 'second'), 'second')
+    assert logs['second'] == logs['first']
+    assert_same_weights(second, first)
