@@ -43,7 +43,10 @@ def train(tiny_coco: dict, work_dir: str, run: str,
           resume_from: str = None) -> Dict[str, torch.Tensor]:
     """The tiny ZoomDet RetinaNet trained to ``MAX_ITERS`` (checkpoints
     every ``RESUME_AT``), or resumed from ``resume_from``; its weights."""
-    cfg = zoomdet_cfg('retinanet', tiny_coco, work_dir)
+    # the separable field: the free one, at this lr, folds by iteration 6
+    # (every box unseen, zoom_ratio 0), a degenerate run to compare
+    cfg = zoomdet_cfg('retinanet', tiny_coco, work_dir, field='separable',
+                      offset_net=dict(type='OffsetNet', base_channels=16))
     cfg.train_cfg.update(max_iters=MAX_ITERS, val_begin=MAX_ITERS + 1,
                          val_interval=MAX_ITERS + 1)
     cfg.default_hooks.checkpoint.interval = RESUME_AT
@@ -87,7 +90,7 @@ def test_two_runs_are_bitwise_equal_and_a_resumed_run_continues(
     want: List[Dict[str, float]] = [logs['first'][i]
                                     for i in sorted(logs['resumed'])]
     assert [logs['resumed'][i] for i in sorted(logs['resumed'])] == want
-    assert 'loss_zoom' in want[0]
+    assert 'loss_zoom' in want[0] and want[-1]['zoom_ratio'] > 0.5
     assert_same_weights(resumed, first)
 
     # a second run from scratch: the same losses and weights, bitwise
