@@ -16,7 +16,7 @@ per-rank batch statistics, RetinaNet divides its losses by the number of
 positive anchors of the rank's own batch (mmdet does not all-reduce it
 there; FCOS does), and the zoom loss is a mean over the rank's own boxes.
 On the tiny batch both halves happen to have 39 positive anchors and 7 GT
-boxes, so the gap printed by ``test_union_batch_gap_is_measured`` (relative
+boxes, so the gap printed by ``test_union_batch_gap_is_bns_alone`` (relative
 L2: OffsetNet 8.7e-2, detector 2.8e-2) is BN's alone: with every BN in eval
 mode it falls to 4e-8 and 1e-6.
 """
