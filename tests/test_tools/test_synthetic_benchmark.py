@@ -144,9 +144,9 @@ def test_benchmark_rows_compute_matching_and_resuming(benchmark_run):
     assert timing['uniform_s'] > 0 and timing['zoomdet_s'] > 0
     ratio = timing['ratio']
     assert ratio == pytest.approx(timing['zoomdet_s'] / timing['uniform_s'])
-    # the spread of the ratios of the steps run side by side
-    q1, median, q3 = timing['ratio_quartiles']
-    assert 0 < q1 <= median <= q3
+    # the spread of the paired ratios is recorded (its arithmetic is
+    # unit-tested in test_apis/test_cost.py)
+    assert len(timing['ratio_quartiles']) == 3
     assert runs['uniform-matched']['iters'] == max(1, round(3 * ratio))
     assert runs['uniform']['iters'] == runs['zoomdet']['iters'] == 3
     assert runs['random-warp']['iters'] == 3
@@ -198,8 +198,7 @@ def test_benchmark_rows_compute_matching_and_resuming(benchmark_run):
     assert second['settings']['train_step'] == first['settings'][
         'train_step']
     assert second['summary'] == first['summary']
-    q1, median, q3 = summary['zoomdet']['cost']['ratio_to_uniform_quartiles']
-    assert 0 < q1 <= median <= q3
+    assert len(summary['zoomdet']['cost']['ratio_to_uniform_quartiles']) == 3
     assert 'ratio_to_uniform_quartiles' not in summary['uniform']['cost']
 
 
