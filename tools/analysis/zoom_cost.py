@@ -29,107 +29,15 @@ import copy
 import json
 import os
 import os.path as osp
-from typing import Callable, Dict, Sequence
+from typing import Dict
 
 import torch
 from mmengine.config import Config
-from mmengine.structures import InstanceData
 
-from mmdet.registry import MODELS
-from mmdet.structures import DetDataSample
-from mmdet.utils import register_all_modules
-
-import zoomdet_mm
 from zoomdet_mm.apis import allocator_settings, count_flops, time_round_robin
-from zoomdet_mm.engine.box_warp import feature_grids
-
-
-def uniform_model_cfg(model_cfg):
-    """The uniform detector of a zoom config's ``model``: the plain
-    preprocessor, the backbone unwrapped."""
-    uniform_cfg = copy.deepcopy(model_cfg)
-    pre = uniform_cfg.data_preprocessor
-    for key in ('zoom_generator', 'offset_net', 'field', 'max_axis_zoom',
-                'offset_jitter', 'box_space', 'zoom_on', 'zoom_loss',
-                'downsample', 'offset_input', 'box_transform',
-                'detection_grad', 'enabled'):
-        pre.pop(key, None)
-    pre.type = 'DetDataPreprocessor'
-    if uniform_cfg.backbone.type in ('LZUBackbone', 'FeatureZoomBackbone'):
-        uniform_cfg.backbone = uniform_cfg.backbone.backbone
-    uniform_cfg.backbone.pop('init_cfg', None)  # no downloads
-    return uniform_cfg
-
-
-def build_models(cfgs: Sequence[Config]):
-    """(uniform, [zoom detectors]); the uniform one (of the first config)
-    shares every weight of each zoom twin but its zoom's own."""
-    register_all_modules()
-    uniform_cfg = uniform_model_cfg(cfgs[0].model)
-    zooms = []
-    for cfg in cfgs:
-        if cfg.model.data_preprocessor.type != 'ZoomDetDataPreprocessor':
-            raise ValueError('give ZoomDet configs (data_preprocessor type '
-                             'ZoomDetDataPreprocessor)')
-        if uniform_model_cfg(cfg.model) != uniform_cfg:
-            raise ValueError('the configs must zoom the same detector: '
-                             'their uniform twins differ')
-        zoom_cfg = copy.deepcopy(cfg.model)
-        inner = zoom_cfg.backbone
-        if inner.type in ('LZUBackbone', 'FeatureZoomBackbone'):
-            inner = inner.backbone
-        inner.pop('init_cfg', None)
-        torch.manual_seed(0)
-        zooms.append(MODELS.build(zoom_cfg))
-    torch.manual_seed(0)
-    uniform = MODELS.build(uniform_cfg)
-    for zoom in zooms:
-        # uniform -> zoom: the wrappers' load hooks map the plain
-        # backbone's keys (the other way would skip them)
-        zoom.load_state_dict(uniform.state_dict(), strict=False)
-        zoomdet_mm.attach(zoom)
-        zoom.eval()
-    return uniform.eval(), zooms
-
-
-def build_pair(cfg: Config):
-    """(uniform, zoomdet) detectors; the uniform one shares every weight."""
-    uniform, (zoom, ) = build_models([cfg])
-    return uniform, zoom
-
-
-def make_batch(shape, n_boxes: int = 20, seed: int = 0) -> dict:
-    """One image of ``shape`` (h, w) with small GT boxes, as a dataloader
-    would give it (uint8 CHW, a DetDataSample with metainfo)."""
-    gen = torch.Generator().manual_seed(seed)
-    h, w = shape
-    image = torch.randint(0, 256, (3, h, w), generator=gen,
-                          dtype=torch.uint8)
-    xy = torch.rand(n_boxes, 2, generator=gen) * torch.tensor([w - 40, h - 40])
-    wh = 6 + torch.rand(n_boxes, 2, generator=gen) * 26
-    sample = DetDataSample(metainfo=dict(
-        img_shape=(h, w), ori_shape=(h, w), pad_shape=(h, w),
-        scale_factor=(1.0, 1.0), img_id=0))
-    sample.gt_instances = InstanceData(
-        bboxes=torch.cat([xy, xy + wh], 1),
-        labels=torch.zeros(n_boxes, dtype=torch.long))
-    return dict(inputs=[image], data_samples=[sample])
-
-
-def train_step_fn(model, batch: dict) -> Callable[[], None]:
-    params = [p for p in model.parameters() if p.requires_grad]
-    optim = torch.optim.SGD(params, lr=0.0)
-
-    def step() -> None:
-        model.train()
-        data = model.data_preprocessor(copy.deepcopy(batch), True)
-        loss, _ = model.parse_losses(model(**data, mode='loss'))
-        optim.zero_grad()
-        loss.backward()
-        optim.step()
-        model.eval()
-
-    return step
+from zoomdet_mm.apis.uniform_twin import (build_models, make_batch,
+                                          overhead_fns, overhead_seconds,
+                                          train_step_fn)
 
 
 def plot(rows: Dict[str, Dict[str, float]], path: str) -> None:
@@ -154,44 +62,6 @@ def plot(rows: Dict[str, Dict[str, float]], path: str) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
-
-
-def wraps_backbone(model) -> bool:
-    return type(model.backbone).__name__ in ('LZUBackbone',
-                                             'FeatureZoomBackbone')
-
-
-def overhead_fns(name: str, model, batch: dict) -> Dict[str, Callable]:
-    """The parts of a test forward that a zoom changes, to time alone:
-    ``<name>/pre``, the preprocessing; for a wrapped backbone (ZoomDet-rb,
-    LZU) also ``<name>/wrapped``, the wrapper on the same preprocessed
-    batch with its inner backbone answering from a cache of its features:
-    the wrapper's own work alone (the difference of the wrapper's and the
-    backbone's timings would carry a second or two of noise each)."""
-    fns = {f'{name}/pre': lambda: model.data_preprocessor(
-        copy.deepcopy(batch), False)}
-    if wraps_backbone(model):
-        data = model.data_preprocessor(copy.deepcopy(batch), False)
-        inner = model.backbone.backbone
-        with torch.no_grad():
-            feats = inner(data['inputs'])
-
-        def wrapped() -> None:
-            inner.forward = lambda *args, **kwargs: feats
-            try:
-                with feature_grids(model, data['inputs'],
-                                   copy.deepcopy(data['data_samples'])):
-                    model.backbone(data['inputs'])
-            finally:
-                del inner.forward
-
-        fns[f'{name}/wrapped'] = wrapped
-    return fns
-
-
-def overhead_seconds(times: Dict[str, float], name: str) -> float:
-    """A row's timed overhead from ``overhead_fns``' medians."""
-    return times[f'{name}/pre'] + times.get(f'{name}/wrapped', 0.0)
 
 
 def main(argv=None) -> None:
