@@ -116,7 +116,7 @@ def count_flops(model: nn.Module, batch: dict) -> Dict[str, float]:
             flops += 4 * data['inputs'].numel()
     elif isinstance(pre, ZoomDetDataPreprocessor) and pre.enabled:
         sample = data['data_samples'][0]
-        source = batch['inputs'][0][None].float()
+        source = batch['inputs'][0][None].to(data['inputs'].device).float()
         small = pre.offset_input(source, [tuple(source.shape[-2:])],
                                  [tuple(sample.img_shape)],
                                  tuple(sample.batch_input_shape))

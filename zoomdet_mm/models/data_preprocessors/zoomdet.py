@@ -36,7 +36,11 @@ _NO_HOOK = ('ZoomDetDataPreprocessor zooms the images, but no BoxWarpHook is '
             'tools/train.py and tools/test.py), or call '
             'zoomdet_mm.attach(model) after init_detector / before '
             'DetInferencer use, or set '
-            'data_preprocessor.enabled=False for the plain detector.')
+            'data_preprocessor.enabled=False for the plain detector. '
+            "mmdet's analysis_tools/get_flops.py and benchmark.py call the "
+            "detector outside the Runner's hooks: run the plugin's "
+            'tools/analysis/get_flops.py (which counts the zoom too) and '
+            'tools/analysis/benchmark.py instead, with the same arguments.')
 
 #: What the zoom generator's input can be (``offset_input``).
 OFFSET_INPUTS = ('area', 'area_range', 'point')
