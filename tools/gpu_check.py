@@ -61,7 +61,6 @@ from zoomdet_mm.apis.uniform_twin import (  # noqa: E402
     WRAPPING_BACKBONES, build_models, make_batch, train_step_fn)
 from zoomdet_mm.datasets.synthetic_drone import (  # noqa: E402
     SyntheticDroneSpec, render_frame)
-from zoomdet_mm.engine import attach  # noqa: E402
 from zoomdet_mm.structures import ZoomGrid  # noqa: E402
 
 REPO = osp.dirname(osp.dirname(osp.abspath(__file__)))
@@ -271,15 +270,18 @@ def check_box_transforms(shape: Tuple[int, int], device: str) -> dict:
                 f'{moved} / 400')
 
 
-def _zoom_gradients(zoom: torch.nn.Module, batch: dict,
-                    weights: torch.Tensor) -> Dict[str, torch.Tensor]:
-    """Gradients of the zoom generator's parameters under a fixed loss of
-    the canvas (through the warp's backward) plus the zoom loss."""
+def _zoom_gradients(zoom: torch.nn.Module,
+                    batch: dict) -> Dict[str, torch.Tensor]:
+    """Gradients of the zoom generator's parameters under a fixed random
+    linear loss of the canvas (through the warp's backward) plus the zoom
+    loss."""
     pre = zoom.data_preprocessor
     zoom.train()
     zoom.zero_grad(set_to_none=True)
     data = pre(copy.deepcopy(batch), True)
     canvas = data['inputs']
+    weights = torch.randn(canvas.shape,
+                          generator=torch.Generator().manual_seed(7))
     loss = (canvas * weights.to(canvas.device)).mean()
     loss = loss + pre.loss_zoom(data['data_samples'])['loss_zoom']
     loss.backward()
@@ -296,9 +298,6 @@ def check_gradients(cfg: Config, shape: Tuple[int, int],
     cfg = copy.deepcopy(cfg)
     cfg.model.data_preprocessor.detection_grad = True
     batch = make_batch(shape, seed=3)
-    h, w = shape
-    weights = torch.randn(1, 3, h, w,
-                          generator=torch.Generator().manual_seed(7))
     grads = []
     for dev in ('cpu', device):
         _, (zoom, ) = build_models([cfg])  # seed 0: the same weights
@@ -306,7 +305,7 @@ def check_gradients(cfg: Config, shape: Tuple[int, int],
         with torch.no_grad():  # offsets of a few pixels
             conv.weight.normal_(0.0, 0.03,
                                 generator=torch.Generator().manual_seed(0))
-        grads.append(_zoom_gradients(zoom.to(dev), batch, weights))
+        grads.append(_zoom_gradients(zoom.to(dev), batch))
     cpu, dev = grads
     worst, name = 0.0, ''
     for key, g in cpu.items():

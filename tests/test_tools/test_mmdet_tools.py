@@ -78,6 +78,7 @@ def synthetic(tmp_path_factory: pytest.TempPathFactory) -> Dict[str, str]:
                       batch_size=2 if split == 'train' else 1)
         loader.dataset.data_root = data + '/'
         tiny_pipeline(loader.dataset.pipeline)
+    tiny_pipeline(cfg.tta_pipeline)
     for split in ('val', 'test'):
         for metric in cfg[f'{split}_evaluator']:
             if 'ann_file' in metric:
@@ -144,6 +145,48 @@ def test_get_flops_names_the_drop_in_which_counts_the_zoom(
     assert result['flops'] == pytest.approx(expected['flops'])
     assert result['params'] == expected['params']
     assert result['flops'] > result['detector_flops'] > 0
+
+
+# ----------------------------------------------------------------------
+# analysis_tools/benchmark.py: the drop-in for --task inference
+# ----------------------------------------------------------------------
+BENCHMARK_ARGS = ('--max-iter', '2', '--num-warmup', '1', '--log-interval',
+                  '1')
+
+
+@pytest.mark.parametrize('task', ['dataloader', 'dataset'])
+def test_benchmark_data_tasks_work(synthetic, monkeypatch, capsys, task):
+    """The data benchmarks build no model: mmdet's tool as it is."""
+    run_main(monkeypatch, osp.join(MMDET_TOOLS, 'analysis_tools',
+                                   'benchmark.py'), synthetic['config'],
+             '--task', task, *BENCHMARK_ARGS)
+    assert 'Overall fps' in capsys.readouterr().out
+
+
+@pytest.fixture
+def cuda_calls_on_cpu(monkeypatch):
+    """mmdet's inference benchmark is CUDA-only (``model.cuda()``,
+    ``torch.cuda.synchronize``); on a CPU machine these become no-ops, so
+    that what follows is the plugin's behaviour."""
+    if torch.cuda.is_available():
+        return
+    import mmdet.utils.benchmark as benchmark
+    monkeypatch.setattr(torch.nn.Module, 'cuda',
+                        lambda self, *args, **kwargs: self)
+    monkeypatch.setattr(torch.cuda, 'synchronize', lambda *args: None)
+    monkeypatch.setattr(benchmark, 'get_max_cuda_memory', lambda *args: 0)
+
+
+def test_benchmark_inference_names_the_drop_in_which_runs(
+        synthetic, monkeypatch, cuda_calls_on_cpu):
+    args = (synthetic['config'], synthetic['checkpoint'], '--task',
+            'inference', *BENCHMARK_ARGS)
+    with pytest.raises(RuntimeError, match='tools/analysis/benchmark.py'):
+        run_main(monkeypatch, osp.join(MMDET_TOOLS, 'analysis_tools',
+                                       'benchmark.py'), *args)
+    results = load_tool(osp.join(PLUGIN_TOOLS, 'benchmark.py')).main(
+        list(args))
+    assert results['avg_fps'] > 0 and len(results['fps_list']) == 1
 
 
 # ----------------------------------------------------------------------
@@ -229,14 +272,16 @@ def test_analyze_results_on_the_pickle(synthetic, tested, monkeypatch,
 
 def test_test_py_tta_draws_in_original_pixels(synthetic, monkeypatch,
                                               tmp_path):
-    """--tta wraps the detector in DetTTAModel (flip and not); the hook
-    maps each view back to the original image before the merge."""
+    """--tta wraps the detector in DetTTAModel (the config's
+    tta_pipeline: flipped and not); the hook maps each view back to the
+    original image before the merge."""
     work = str(tmp_path / 'tta')
     out = str(tmp_path / 'tta.pkl')
     run_main(monkeypatch, osp.join(MMDET_TOOLS, 'test.py'),
              synthetic['config'], synthetic['checkpoint'], '--tta',
              '--work-dir', work, '--out', out, '--show-dir', 'vis',
-             '--cfg-options', unique('tta'))
+             '--cfg-options', unique('tta'),
+             'default_hooks.visualization.score_thr=0.0')
     pictures = find_pictures(work)
     assert len(pictures) == 2
     for path in pictures:
@@ -247,6 +292,22 @@ def test_test_py_tta_draws_in_original_pixels(synthetic, monkeypatch,
         boxes = result['pred_instances']['bboxes']
         assert len(boxes) > 0 and boxes[:, 2].max() > SOURCE[1]
         assert boxes[:, 2].max() <= ORIGINAL[1] + 1e-3
+
+
+def test_test_py_tta_default_pipeline_names_the_canvas_key(
+        synthetic, monkeypatch, tmp_path):
+    """Without a tta_pipeline of its own, test.py --tta replaces the last
+    transform by a PackDetInputs without 'zoom_canvas_shape': the zoom
+    would run on a canvas as large as the source. BoxWarpHook says so."""
+    cfg = Config.fromfile(synthetic['config'])
+    del cfg['tta_pipeline']
+    config = str(tmp_path / 'no_tta_pipeline.py')
+    cfg.dump(config)
+    with pytest.raises(ValueError, match="'zoom_canvas_shape'"):
+        run_main(monkeypatch, osp.join(MMDET_TOOLS, 'test.py'), config,
+                 synthetic['checkpoint'], '--tta', '--work-dir',
+                 str(tmp_path / 'work'), '--cfg-options',
+                 unique('tta_default'))
 
 
 # ----------------------------------------------------------------------

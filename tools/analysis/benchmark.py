@@ -32,6 +32,13 @@ class ZoomInferenceBenchmark(InferenceBenchmark):
     """mmdet's ``InferenceBenchmark`` whose model has the box-warp hook
     when it zooms."""
 
+    #: what the last ``run`` returned (mmdet's ``main`` drops it)
+    last_results: Optional[dict] = None
+
+    def run(self, repeat_num: int = 1) -> dict:
+        ZoomInferenceBenchmark.last_results = super().run(repeat_num)
+        return ZoomInferenceBenchmark.last_results
+
     def _init_model(self, checkpoint: str, is_fuse_conv_bn: bool):
         model = super()._init_model(checkpoint, is_fuse_conv_bn)
         if zoom_preprocessor(unwrap_detector(model)) is not None:
@@ -50,7 +57,11 @@ def mmdet_tool() -> ModuleType:
     return tool
 
 
-def main(argv: Optional[Sequence[str]] = None) -> None:
+def main(argv: Optional[Sequence[str]] = None) -> Optional[dict]:
+    """mmdet's tool on ``argv`` (default ``sys.argv``); the inference
+    benchmark's results (``avg_fps``, ``fps_list``), None for the other
+    tasks."""
+    ZoomInferenceBenchmark.last_results = None
     tool = mmdet_tool()
     saved = sys.argv
     if argv is not None:  # mmdet's parse_args reads sys.argv
@@ -59,6 +70,7 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
         tool.main()
     finally:
         sys.argv = saved
+    return ZoomInferenceBenchmark.last_results
 
 
 if __name__ == '__main__':

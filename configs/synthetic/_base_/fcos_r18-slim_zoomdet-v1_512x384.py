@@ -59,3 +59,4 @@ custom_hooks = [dict(type='BoxWarpHook')]
 train_dataloader = dict(dataset=dict(pipeline=_base_.zoom_train_pipeline))
 val_dataloader = dict(dataset=dict(pipeline=_base_.zoom_test_pipeline))
 test_dataloader = dict(dataset=dict(pipeline=_base_.zoom_test_pipeline))
+tta_pipeline = _base_.zoom_tta_pipeline

@@ -50,6 +50,21 @@ zoom_test_pipeline = [
          meta_keys=('img_id', 'img_path', 'ori_shape', 'img_shape',
                     'scale_factor', 'zoom_canvas_shape')),
 ]
+# mmdet's tools/test.py --tta: the image flipped and as it is. Its default
+# tta_pipeline (for a config without one) would drop zoom_canvas_shape,
+# which BoxWarpHook refuses: the canvas would silently be the source.
+zoom_tta_pipeline = [
+    dict(type='LoadImageFromFile', backend_args=backend_args),
+    zoom_resize,
+    dict(type='LoadAnnotations', with_bbox=True),
+    dict(type='TestTimeAug', transforms=[
+        [dict(type='RandomFlip', prob=1.0),
+         dict(type='RandomFlip', prob=0.0)],
+        [dict(type='PackDetInputs',
+              meta_keys=('img_id', 'img_path', 'ori_shape', 'img_shape',
+                         'scale_factor', 'flip', 'flip_direction',
+                         'zoom_canvas_shape'))]]),
+]
 
 train_dataloader = dict(
     batch_size=4,
