@@ -26,10 +26,9 @@ Run it the day a GPU is lent (about 3-5 minutes on one)::
     python tools/gpu_check.py --out outputs/gpu_check      # make gpu-check
 
 The CPU dry run (``--device cpu --tiny``: a ResNet-18 Faster R-CNN of 16
-base channels, 96 x 128 frames, 2 iterations, bf16 autocast for the
-``--amp`` row, whose ``AmpOptimWrapper`` mmengine allows on GPUs only)
-runs in the test suite, so that the script cannot rot before then; its
-numbers mean nothing.
+base channels, 96 x 128 frames, 2 iterations; no amp rows and no fp16
+latency, see :data:`NO_CPU_HALF`) runs in the test suite, so that the
+script cannot rot before then; its numbers mean nothing.
 """
 import argparse
 import contextlib
@@ -402,21 +401,23 @@ def run_checks(cfg: Config, shape: Tuple[int, int], device: str
 # ----------------------------------------------------------------------
 # 2. training
 # ----------------------------------------------------------------------
-def _autocast(device: str, amp: bool):
-    """The amp row's precision: mmengine's ``AmpOptimWrapper`` on a GPU
-    (fp16 autocast, dynamic loss scale); on a CPU, which it refuses, bf16
-    autocast around a plain ``OptimWrapper``'s step."""
-    if amp and torch.device(device).type == 'cpu':
-        return torch.autocast('cpu', dtype=torch.bfloat16)
-    return contextlib.nullcontext()
+#: Why a CPU run has no amp rows and no fp16 latency.
+NO_CPU_HALF = (
+    "mmengine's AmpOptimWrapper is GPU-only (it asserts a CUDA / NPU / MLU "
+    "/ MUSA device), and bf16 autocast by hand stops in mmcv's CPU nms "
+    "(expected scalar type Float but found BFloat16): the GPU run has them")
 
 
 def train_run(model: torch.nn.Module, frames: Sequence[dict], iters: int,
               batch_size: int, device: str, amp: bool) -> dict:
     """``iters`` SGD steps (the configs' lr 0.01, momentum 0.9, weight
     decay 1e-4, mmdet's gradient clip 35) through ``model.train_step``,
-    as mmengine's loop runs them: losses, zoom ratio, peak memory."""
+    as mmengine's loop runs them (``amp``: mmengine's ``AmpOptimWrapper``,
+    fp16 autocast and a dynamic loss scale): losses, zoom ratio, peak
+    memory."""
     cuda = torch.device(device).type == 'cuda'
+    if amp and not cuda:
+        return dict(skipped=NO_CPU_HALF, finite=None)
     wrapper = 'AmpOptimWrapper' if amp and cuda else 'OptimWrapper'
     optim = build_optim_wrapper(model, dict(
         type=wrapper, optimizer=dict(type='SGD', lr=0.01, momentum=0.9,
@@ -431,10 +432,11 @@ def train_run(model: torch.nn.Module, frames: Sequence[dict], iters: int,
     for it in range(iters):
         batch = collate([frames[(it * batch_size + i) % len(frames)]
                          for i in range(batch_size)])
-        with _autocast(device, amp):
-            log_vars = model.train_step(batch, optim)
+        log_vars = model.train_step(batch, optim)
         for key, value in log_vars.items():
-            log.setdefault(key, []).append(float(value))
+            log.setdefault(key, []).append(float(value.detach()) if
+                                       torch.is_tensor(value) else
+                                       float(value))
     if cuda:
         torch.cuda.synchronize()
     seconds = time.perf_counter() - start
@@ -462,6 +464,11 @@ def run_training(cfg: Config, shape: Tuple[int, int], iters: int,
     frames = synthetic_frames(shape, count=max(2, min(8, batch_size * 2)))
     runs = {}
     for amp in (False, True):
+        if amp and torch.device(device).type != 'cuda':
+            for name in ('uniform', 'zoomdet'):
+                runs[f'{name}/amp'] = dict(skipped=NO_CPU_HALF, finite=None)
+            print(f'[train] amp: skipped: {NO_CPU_HALF}', flush=True)
+            continue
         uniform, (zoom, ) = initialised_models([cfg])
         for name, model in (('uniform', uniform), ('zoomdet', zoom)):
             key = f"{name}/{'amp' if amp else 'fp32'}"
@@ -482,6 +489,8 @@ def run_training(cfg: Config, shape: Tuple[int, int], iters: int,
 def _train_summary(run: dict) -> str:
     if 'error' in run:
         return run['error']
+    if 'skipped' in run:
+        return f"skipped: {run['skipped']}"
     ratio = run['zoom_ratio_last']
     memory = run['peak_memory_mb']
     return (f"loss {run['loss_first']:.3f} -> {run['loss_last']:.3f}, "
@@ -496,7 +505,8 @@ def training_verdict(runs: Dict[str, dict], tiny: bool) -> List[dict]:
     rising (not judged over a dry run's few iterations)."""
     verdicts = [dict(name=f'train {k}: finite losses',
                      passed=bool(r.get('finite')),
-                     detail=_train_summary(r)) for k, r in runs.items()]
+                     detail=_train_summary(r)) for k, r in runs.items()
+                if 'skipped' not in r]
     if not tiny:
         for key in ('zoomdet/fp32', 'zoomdet/amp'):
             run = runs.get(key, {})
@@ -512,9 +522,7 @@ def training_verdict(runs: Dict[str, dict], tiny: bool) -> List[dict]:
 # 3. Table 7
 # ----------------------------------------------------------------------
 def _half_autocast(device: str):
-    dtype = torch.float16 if torch.device(device).type == 'cuda' else \
-        torch.bfloat16
-    return torch.autocast(torch.device(device).type, dtype=dtype)
+    return torch.autocast(torch.device(device).type, dtype=torch.float16)
 
 
 def run_table(cfgs: Sequence[Config], names: Sequence[str],
@@ -534,28 +542,32 @@ def run_table(cfgs: Sequence[Config], names: Sequence[str],
                 return model.test_step(copy.deepcopy(batch))
         return step
 
+    precisions = ('fp32', 'fp16') if torch.device(device).type == 'cuda' \
+        else ('fp32', )  # NO_CPU_HALF
     fns = {f'{name}/{precision}': infer(m, precision == 'fp16')
-           for name, m in models.items() for precision in ('fp32', 'fp16')}
+           for name, m in models.items() for precision in precisions}
     latency = time_round_robin(fns, repeat, device=device, warmup=warmup)
     train = time_round_robin(
         {name: train_step_fn(m, batch) for name, m in models.items()},
         train_repeat, device=device, warmup=warmup)
     for name, row in rows.items():
         row.update(latency_fp32_s=latency[f'{name}/fp32'],
-                   latency_fp16_s=latency[f'{name}/fp16'],
+                   latency_fp16_s=latency.get(f'{name}/fp16'),
                    train_step_s=train[name])
     base = rows['uniform']
     ratios = {name: dict(
         params_extra_M=(r['params'] - base['params']) / 1e6,
         flops_ratio=r['flops'] / base['flops'],
         latency_fp32_ratio=r['latency_fp32_s'] / base['latency_fp32_s'],
-        latency_fp16_ratio=r['latency_fp16_s'] / base['latency_fp16_s'],
+        latency_fp16_ratio=(r['latency_fp16_s'] / base['latency_fp16_s']
+                            if r['latency_fp16_s'] else None),
         train_step_ratio=r['train_step_s'] / base['train_step_s'])
         for name, r in rows.items() if name != 'uniform'}
     for model in models.values():
         model.cpu()
     return dict(rows=rows, ratios=ratios, repeat=repeat,
-                train_repeat=train_repeat, warmup=warmup)
+                train_repeat=train_repeat, warmup=warmup,
+                fp16=None if 'fp16' in precisions else NO_CPU_HALF)
 
 
 # ----------------------------------------------------------------------
@@ -576,13 +588,14 @@ def markdown(report: dict) -> str:
              f"{'all checks passed' if report['passed'] else 'FAILED'}",
              '', '| check | result | detail |', '|---|---|---|']
     for c in report['checks']:
+        detail = c['detail'].replace('|', '\\|')  # |diff| in a cell
         lines.append(f"| {c['name']} | {'pass' if c['passed'] else 'FAIL'} "
-                     f"| {c['detail']} |")
+                     f'| {detail} |')
     lines += ['', '| training run | loss first -> last | zoom ratio first '
               '-> last | ms / iter | peak MB |', '|---|---|---|---|---|']
     for key, r in report['training'].items():
-        if 'error' in r:
-            lines.append(f"| {key} | {r['error']} | | | |")
+        if 'error' in r or 'skipped' in r:
+            lines.append(f'| {key} | {_train_summary(r)} | | | |')
             continue
         zr = ('-' if r['zoom_ratio_first'] is None else
               f"{r['zoom_ratio_first']:.3f} -> {r['zoom_ratio_last']:.3f}")
@@ -594,19 +607,28 @@ def markdown(report: dict) -> str:
     table = report['table7']
     lines += ['', 'Table 7 (batch 1; latency: median of '
               f"{table['repeat']} alternating runs after {table['warmup']} "
-              'warm-up; fp16: autocast)', '',
+              'warm-up; fp16: autocast'
+              + (f"; no fp16: {table['fp16']}" if table['fp16'] else '')
+              + ')', '',
               '| row | params (M) | GFLOPs | fp32 ms | x | fp16 ms | x | '
               'train step ms | x |', '|---|---|---|---|---|---|---|---|---|']
+    def ms(seconds: Optional[float]) -> str:
+        return '-' if seconds is None else f'{seconds * 1e3:.1f}'
+
+    def times(ratio: Optional[float]) -> str:
+        return '-' if ratio is None else f'{ratio:.3f}'
+
     for name, r in table['rows'].items():
         q = table['ratios'].get(name, dict(
-            flops_ratio=1.0, latency_fp32_ratio=1.0, latency_fp16_ratio=1.0,
+            flops_ratio=1.0, latency_fp32_ratio=1.0,
+            latency_fp16_ratio=1.0 if r['latency_fp16_s'] else None,
             train_step_ratio=1.0))
         lines.append(
             f"| {name} | {r['params'] / 1e6:.3f} | {r['flops'] / 1e9:.2f} "
             f"(x{q['flops_ratio']:.3f}) | {r['latency_fp32_s'] * 1e3:.1f} "
             f"| {q['latency_fp32_ratio']:.3f} | "
-            f"{r['latency_fp16_s'] * 1e3:.1f} | "
-            f"{q['latency_fp16_ratio']:.3f} | {r['train_step_s'] * 1e3:.1f}"
+            f"{ms(r['latency_fp16_s'])} | "
+            f"{times(q['latency_fp16_ratio'])} | {r['train_step_s'] * 1e3:.1f}"
             f" | {q['train_step_ratio']:.3f} |")
     return '\n'.join(lines) + '\n'
 

@@ -39,7 +39,8 @@ def test_dry_run_passes_every_check(dry_run):
     assert not failed, failed
     names = [c['name'] for c in report['checks']]
     assert names[:4] == list(CHECKS)
-    assert [f'train {run}: finite losses' for run in RUNS] == names[4:]
+    # no amp on a CPU (gpu_check.NO_CPU_HALF): the fp32 runs are judged
+    assert [f'train {run}: finite losses' for run in RUNS[:2]] == names[4:]
     assert report['passed'] and report['tiny']
     assert report['device'] == 'cpu' and report['shape'] == [96, 128]
 
@@ -47,12 +48,14 @@ def test_dry_run_passes_every_check(dry_run):
 def test_dry_run_trains_fp32_and_amp_beside_uniform(dry_run):
     training = dry_run[0]['training']
     assert list(training) == list(RUNS)
-    for key, run in training.items():
+    for key in RUNS[:2]:
+        run = training[key]
         assert 'error' not in run, run
         assert run['iters'] == 2 and run['finite']
-        # no CUDA: no peak memory; the amp rows ran under bf16 autocast
-        assert run['peak_memory_mb'] is None
+        assert run['peak_memory_mb'] is None  # no CUDA
         assert run['optim_wrapper'] == 'OptimWrapper'
+    for key in RUNS[2:]:  # the reason, not a silent gap
+        assert 'AmpOptimWrapper' in training[key]['skipped']
     assert training['zoomdet/fp32']['zoom_ratio_last'] is not None
     assert training['uniform/fp32']['zoom_ratio_last'] is None
 
@@ -62,8 +65,10 @@ def test_dry_run_measures_table_7(dry_run):
     assert list(table['rows']) == ['uniform', 'zoomdet', 'zoomdet-rb']
     rows, ratios = table['rows'], table['ratios']
     for row in rows.values():
-        for key in ('latency_fp32_s', 'latency_fp16_s', 'train_step_s'):
+        for key in ('latency_fp32_s', 'train_step_s'):
             assert row[key] > 0
+        assert row['latency_fp16_s'] is None  # no fp16 on a CPU
+    assert 'AmpOptimWrapper' in table['fp16']
     # the zoom's FLOPs are counted (the offset network, the resampling)
     assert ratios['zoomdet']['flops_ratio'] > 1
     assert ratios['zoomdet-rb']['flops_ratio'] > 1
