@@ -19,7 +19,12 @@ from types import ModuleType
 from typing import Optional, Sequence
 
 import mmdet
-from mmdet.utils.benchmark import InferenceBenchmark
+
+try:
+    from mmdet.utils.benchmark import InferenceBenchmark
+except AttributeError as error:  # its annotations use psutil.Process
+    raise ImportError("mmdet's benchmark tool needs psutil (pip install "
+                      'psutil; requirements/runtime.txt)') from error
 
 from zoomdet_mm.apis import attach
 from zoomdet_mm.engine.box_warp import unwrap_detector, zoom_preprocessor

@@ -1,8 +1,11 @@
 """BoxWarpHook: attaches the box-warp forward hook in mmengine's Runner."""
-from typing import Any, Iterator, List
+import logging
+from collections import Counter
+from typing import Any, Iterator, List, Optional
 
 from mmdet.registry import HOOKS
 from mmengine.hooks import Hook
+from mmengine.logging import MMLogger, print_log
 
 from .box_warp import attach
 
@@ -77,6 +80,33 @@ def check_zoom_pipelines(cfg: Any) -> None:
                         tuple(keys)))
 
 
+class ParamwiseSummary(logging.Filter):
+    """Swallows mmengine's per-parameter ``paramwise_options -- name:key=
+    value`` records (one per parameter and setting: hundreds for a
+    detector), counting the parameters of each ``key=value``."""
+
+    PREFIX = 'paramwise_options -- '
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.groups: Counter = Counter()
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        message = record.getMessage()
+        if not message.startswith(self.PREFIX):
+            return True
+        self.groups[message[len(self.PREFIX):].rpartition(':')[2]] += 1
+        return False
+
+    def summary(self) -> Optional[str]:
+        """One line: how many parameters got each setting; None if none."""
+        if not self.groups:
+            return None
+        return 'paramwise_options: ' + ', '.join(
+            f'{setting} on {count} parameters'
+            for setting, count in sorted(self.groups.items()))
+
+
 @HOOKS.register_module()
 class BoxWarpHook(Hook):
     """Before any train / val / test run, install the forward hook that adds
@@ -84,11 +114,28 @@ class BoxWarpHook(Hook):
     the original image (see ``zoomdet_mm.attach``), after checking that
     every ``ZoomResize`` pipeline hands the preprocessor its canvas shape.
 
+    It also condenses mmengine's per-parameter ``paramwise_options`` log
+    lines into one line of counts (:class:`ParamwiseSummary`).
+
     Use: ``custom_hooks = [dict(type='BoxWarpHook')]``.
     """
 
     priority = 'VERY_HIGH'
 
+    def __init__(self) -> None:
+        # The Runner builds its hooks after its logger and before
+        # train() builds the optimizer, which logs those lines; no hook
+        # point lies between, so the filter goes on here.
+        self._logger = MMLogger.get_current_instance()
+        self._paramwise: Optional[ParamwiseSummary] = ParamwiseSummary()
+        self._logger.addFilter(self._paramwise)
+
     def before_run(self, runner) -> None:
+        if self._paramwise is not None:  # the optimizer is built by now
+            self._logger.removeFilter(self._paramwise)
+            summary = self._paramwise.summary()
+            if summary:
+                print_log(summary, logger='current')
+            self._paramwise = None
         check_zoom_pipelines(runner.cfg)
         attach(runner.model)
