@@ -35,6 +35,9 @@ CONFIG = osp.join(REPO, 'configs', 'synthetic',
 MMDET_TOOLS = osp.join(osp.dirname(mmdet.__file__), '.mim', 'tools')
 PLUGIN_TOOLS = osp.join(REPO, 'tools', 'analysis')
 ORIGINAL = (240, 320)  # (h, w) of the frames on disk
+# test.py's pictures: the GT and the predictions side by side, each of the
+# original image's size
+SIDE_BY_SIDE = (ORIGINAL[0], 2 * ORIGINAL[1])
 SOURCE = (192, 256)  # ZoomResize's source
 CANVAS = (96, 128)  # what the detector sees
 
@@ -154,8 +157,28 @@ BENCHMARK_ARGS = ('--max-iter', '2', '--num-warmup', '1', '--log-interval',
                   '1')
 
 
+@pytest.fixture
+def psutil_or_stub(monkeypatch):
+    """mmdet.utils.benchmark cannot be imported without psutil
+    (requirements/runtime.txt), which it uses to print memory only: where
+    it is missing, a stub answers with zeros."""
+    if importlib.util.find_spec('psutil') is not None:
+        return
+    from types import SimpleNamespace
+    memory = SimpleNamespace(uss=0, pss=0, used=0)
+    process = SimpleNamespace(memory_full_info=lambda: memory,
+                              children=lambda: [])
+    stub = ModuleType('psutil')
+    stub.Process = lambda *args: process
+    stub.virtual_memory = lambda: memory
+    monkeypatch.setitem(sys.modules, 'psutil', stub)
+    for name in ('mmdet.utils.benchmark', ):
+        monkeypatch.delitem(sys.modules, name, raising=False)
+
+
 @pytest.mark.parametrize('task', ['dataloader', 'dataset'])
-def test_benchmark_data_tasks_work(synthetic, monkeypatch, capsys, task):
+def test_benchmark_data_tasks_work(synthetic, psutil_or_stub, monkeypatch,
+                                   capsys, task):
     """The data benchmarks build no model: mmdet's tool as it is."""
     run_main(monkeypatch, osp.join(MMDET_TOOLS, 'analysis_tools',
                                    'benchmark.py'), synthetic['config'],
@@ -178,7 +201,7 @@ def cuda_calls_on_cpu(monkeypatch):
 
 
 def test_benchmark_inference_names_the_drop_in_which_runs(
-        synthetic, monkeypatch, cuda_calls_on_cpu):
+        synthetic, psutil_or_stub, monkeypatch, cuda_calls_on_cpu):
     args = (synthetic['config'], synthetic['checkpoint'], '--task',
             'inference', *BENCHMARK_ARGS)
     with pytest.raises(RuntimeError, match='tools/analysis/benchmark.py'):
@@ -212,9 +235,13 @@ def test_browse_dataset_shows_the_source_before_the_zoom(synthetic,
 # ----------------------------------------------------------------------
 # test.py --show-dir / --out, and the tools that read its pickle
 # ----------------------------------------------------------------------
-def find_pictures(folder: str) -> List[str]:
+def find_files(folder: str, *endings: str) -> List[str]:
     return sorted(osp.join(d, f) for d, _, files in os.walk(folder)
-                  for f in files if f.endswith(('.jpg', '.png')))
+                  for f in files if f.endswith(endings))
+
+
+def find_pictures(folder: str) -> List[str]:
+    return find_files(folder, '.jpg', '.png')
 
 
 @pytest.fixture(scope='module')
@@ -235,7 +262,7 @@ def test_test_py_draws_and_dumps_in_original_pixels(synthetic, tested):
                 if f'{os.sep}vis{os.sep}' in p]
     assert len(pictures) == 2  # the two test frames
     for path in pictures:
-        assert cv2.imread(path).shape[:2] == ORIGINAL
+        assert cv2.imread(path).shape[:2] == SIDE_BY_SIDE
     with open(tested['out'], 'rb') as f:
         results = pickle.load(f)
     assert len(results) == 2
@@ -285,7 +312,7 @@ def test_test_py_tta_draws_in_original_pixels(synthetic, monkeypatch,
     pictures = find_pictures(work)
     assert len(pictures) == 2
     for path in pictures:
-        assert cv2.imread(path).shape[:2] == ORIGINAL
+        assert cv2.imread(path).shape[:2] == SIDE_BY_SIDE
     with open(out, 'rb') as f:
         results = pickle.load(f)
     for result in results:
@@ -299,10 +326,10 @@ def test_test_py_tta_default_pipeline_names_the_canvas_key(
     """Without a tta_pipeline of its own, test.py --tta replaces the last
     transform by a PackDetInputs without 'zoom_canvas_shape': the zoom
     would run on a canvas as large as the source. BoxWarpHook says so."""
-    cfg = Config.fromfile(synthetic['config'])
+    cfg = Config.fromfile(synthetic['config']).to_dict()
     del cfg['tta_pipeline']
     config = str(tmp_path / 'no_tta_pipeline.py')
-    cfg.dump(config)
+    Config(cfg).dump(config)
     with pytest.raises(ValueError, match="'zoom_canvas_shape'"):
         run_main(monkeypatch, osp.join(MMDET_TOOLS, 'test.py'), config,
                  synthetic['checkpoint'], '--tta', '--work-dir',
@@ -340,13 +367,25 @@ def test_det_inferencer_draws_in_original_pixels_after_attach(synthetic,
 # ----------------------------------------------------------------------
 def test_train_py_resumes_with_the_offset_network(synthetic, monkeypatch,
                                                   tmp_path):
+    """--resume goes on from the last checkpoint, the offset network and
+    the optimizer state included. The first run has a paramwise_cfg:
+    BoxWarpHook logs one line of counts, not a line per parameter."""
     work = str(tmp_path / 'train')
     train = osp.join(MMDET_TOOLS, 'train.py')
+    paramwise = 'optim_wrapper.paramwise_cfg.bias_decay_mult=0.0'
     run_main(monkeypatch, train, synthetic['config'], '--work-dir', work,
-             '--cfg-options', unique('train'))
+             '--cfg-options', unique('train'), paramwise)
     first = torch.load(osp.join(work, 'iter_2.pth'), map_location='cpu')
+    logs = [p for p in find_files(work, '.log')]
+    assert len(logs) == 1
+    with open(logs[0]) as f:
+        text = f.read()
+    assert 'paramwise_options -- ' not in text
+    summary = [line for line in text.splitlines()
+               if 'paramwise_options: ' in line]
+    assert len(summary) == 1 and 'weight_decay=0.0 on ' in summary[0]
     run_main(monkeypatch, train, synthetic['config'], '--work-dir', work,
-             '--resume', '--cfg-options', unique('resume'),
+             '--resume', '--cfg-options', unique('resume'), paramwise,
              'train_cfg.max_iters=3', 'default_hooks.checkpoint.interval=1')
     assert not osp.exists(osp.join(work, 'iter_1.pth'))  # resumed at 2
     last = torch.load(osp.join(work, 'iter_3.pth'), map_location='cpu')
