@@ -183,7 +183,8 @@ def test_benchmark_data_tasks_work(synthetic, psutil_or_stub, monkeypatch,
     run_main(monkeypatch, osp.join(MMDET_TOOLS, 'analysis_tools',
                                    'benchmark.py'), synthetic['config'],
              '--task', task, *BENCHMARK_ARGS)
-    assert 'Overall fps' in capsys.readouterr().out
+    captured = capsys.readouterr()  # printed, or logged by MMLogger
+    assert 'Overall fps' in captured.out + captured.err
 
 
 @pytest.fixture
@@ -194,15 +195,17 @@ def cuda_calls_on_cpu(monkeypatch):
     if torch.cuda.is_available():
         return
     import mmdet.utils.benchmark as benchmark
-    monkeypatch.setattr(torch.nn.Module, 'cuda',
-                        lambda self, *args, **kwargs: self)
+    from mmengine.model import BaseDataPreprocessor, BaseModel
+    for cls in (torch.nn.Module, BaseModel, BaseDataPreprocessor):
+        monkeypatch.setattr(cls, 'cuda', lambda self, *args, **kwargs: self)
     monkeypatch.setattr(torch.cuda, 'synchronize', lambda *args: None)
     monkeypatch.setattr(benchmark, 'get_max_cuda_memory', lambda *args: 0)
 
 
 def test_benchmark_inference_names_the_drop_in_which_runs(
         synthetic, psutil_or_stub, monkeypatch, cuda_calls_on_cpu):
-    args = (synthetic['config'], synthetic['checkpoint'], '--task',
+    args = (synthetic['config'], '--checkpoint', synthetic['checkpoint'],
+            '--task',
             'inference', *BENCHMARK_ARGS)
     with pytest.raises(RuntimeError, match='tools/analysis/benchmark.py'):
         run_main(monkeypatch, osp.join(MMDET_TOOLS, 'analysis_tools',

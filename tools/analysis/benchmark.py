@@ -10,7 +10,8 @@ so the timed step is the zoom's whole test step. ``--task dataloader`` and
 on zoom configs directly). Like mmdet's, ``--task inference`` needs a GPU.
 Example::
 
-    python tools/analysis/benchmark.py CONFIG CHECKPOINT --task inference
+    python tools/analysis/benchmark.py CONFIG --checkpoint CHECKPOINT \\
+        --task inference
 """
 import importlib.util
 import os.path as osp
