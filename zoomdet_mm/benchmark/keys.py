@@ -9,6 +9,7 @@ how any of them is written would retrain every cached run, so
 ``tests/test_benchmark/test_keys.py`` pins them to the values the script
 gave before the protocol moved into this package.
 """
+import copy
 import hashlib
 import json
 import os.path as osp
@@ -19,6 +20,10 @@ from mmengine.config import Config
 #: Bumped when a run's protocol changes: older result.json files are
 #: then trained again instead of reused.
 PROTOCOL_VERSION = 2
+
+#: Config keys that no benchmark run reads (mmdet's ``test.py --tta``
+#: alone does): left out of the keys, so that adding them retrains nothing.
+NOT_READ_BY_RUNS = ('tta_model', 'tta_pipeline', 'zoom_tta_pipeline')
 
 
 def run_key(cfg: Config, data: dict) -> str:
@@ -33,7 +38,10 @@ def run_key(cfg: Config, data: dict) -> str:
     Returns:
         A 40-digit sha1 hex digest.
     """
-    text = json.dumps(dict(protocol=PROTOCOL_VERSION, config=cfg.pretty_text,
+    read = copy.deepcopy(cfg)
+    for name in NOT_READ_BY_RUNS:
+        read.pop(name, None)
+    text = json.dumps(dict(protocol=PROTOCOL_VERSION, config=read.pretty_text,
                            data=data), sort_keys=True)
     return hashlib.sha1(text.encode()).hexdigest()
 
