@@ -7,6 +7,7 @@ points, boxes, zoom ratios, features); ``zoom_loss`` is the paper's eq.
 from .boxes import (aligned_iou, box_area, clip_and_hold, corner_displacement,
                     sort_corners)
 from .coords import normalized_to_pixel, pixel_to_normalized
+from .frames import ZoomFrame
 from .saliency import attraction, box_kde, gaussian_kernel_1d
 from .zoom_grid import ZoomGrid, original_box_ratios
 from .zoom_loss import zoom_loss
