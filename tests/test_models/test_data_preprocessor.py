@@ -341,7 +341,8 @@ def test_area_offset_input_sees_what_point_sampling_skips(
         mean=[0.0] * 3, std=[1.0] * 3)) for mode in ('point', 'area')}
     source = torch.zeros(1, 3, 96, 96)
     source[..., 6:8, 6:8] = 255.0  # centres of 6x pixels at 3, 9, 15 ...
-    small = {mode: p.offset_input(source, [(96, 96)], [(96, 96)], (96, 96))
+    small = {mode: p.make_offset_input(source, [(96, 96)], [(96, 96)],
+                                       (96, 96))
              for mode, p in pre.items()}
     assert small['point'].shape == small['area'].shape == (1, 3, 16, 16)
     assert small['point'].max() == 0
@@ -349,7 +350,7 @@ def test_area_offset_input_sees_what_point_sampling_skips(
     want[..., 1, 1] = 255.0 * 4 / 36
     torch.testing.assert_close(small['area'], want)
     flat = torch.full((1, 3, 96, 96), 100.0)
-    torch.testing.assert_close(pre['area'].offset_input(
+    torch.testing.assert_close(pre['area'].make_offset_input(
         flat, [(96, 96)], [(96, 96)], (96, 96)), torch.full(
             (1, 3, 16, 16), 100.0))
 
@@ -361,7 +362,8 @@ def test_area_downsample_is_the_footprint_mean(source, size):
     """The area input: each pixel the mean of the source pixels of its
     footprint (brute force where the reduction is an integer, the adaptive
     pooling's windows where it is not)."""
-    from zoomdet_mm.models.data_preprocessors.zoomdet import _area_downsample
+    from zoomdet_mm.models.data_preprocessors.offset_input import \
+        area_downsample as _area_downsample
     gen = torch.Generator().manual_seed(0)
     image = torch.rand(1, 3, *source, generator=gen, dtype=torch.float64)
     out = _area_downsample(image, size)
@@ -388,7 +390,8 @@ def test_footprint_range_is_max_minus_min(source, size, padded):
     the area input's footprints (brute force where the reduction is an
     integer, the adaptive pooling's windows where it is not), also on the
     valid part of a padded batch (a strided view)."""
-    from zoomdet_mm.models.data_preprocessors.zoomdet import _footprint_range
+    from zoomdet_mm.models.data_preprocessors.offset_input import \
+        footprint_range as _footprint_range
     gen = torch.Generator().manual_seed(0)
     batch = torch.rand(1, 3, source[0] + 5 * padded, source[1] + 7 * padded,
                        generator=gen, dtype=torch.float64)
@@ -424,7 +427,8 @@ def test_area_range_input_keeps_a_small_objects_contrast():
         for mode in ('area', 'area_range')}
     source = torch.zeros(1, 3, 96, 96)
     source[:, 0, 6:8, 6:8] = 180.0  # only the first (B) channel
-    small = {mode: p.offset_input(source, [(90, 84)], [(90, 84)], (96, 96))
+    small = {mode: p.make_offset_input(source, [(90, 84)], [(90, 84)],
+                                       (96, 96))
              for mode, p in pre.items()}
     assert small['area_range'].shape == (1, 6, 16, 16)
     torch.testing.assert_close(small['area_range'][:, :3], small['area'])
@@ -434,7 +438,7 @@ def test_area_range_input_keeps_a_small_objects_contrast():
     assert small['area'][0, 2, 1, 1] == pytest.approx(
         (180.0 * 4 / 36 - mean[2]) / std[2])
     flat = torch.full((1, 3, 96, 96), 100.0)
-    spread = pre['area_range'].offset_input(
+    spread = pre['area_range'].make_offset_input(
         flat, [(96, 96)], [(96, 96)], (96, 96))[:, 3:]
     assert spread.abs().max() == 0
 
@@ -458,9 +462,9 @@ def test_area_range_input_from_the_packed_uint8_source(tiny_coco, tmp_path):
     src = [tuple(s.img_shape) for s in data['data_samples']]
     canvas = [tuple(s.metainfo.get('zoom_canvas_shape', s.img_shape))
               for s in data['data_samples']]
-    pad = pre._padded((max(c[0] for c in canvas), max(c[1] for c in canvas)))
-    got = pre.offset_input(data['inputs'], src, canvas, pad, packed)
-    want = pre.offset_input(data['inputs'], src, canvas, pad)
+    pad = pre.padded((max(c[0] for c in canvas), max(c[1] for c in canvas)))
+    got = pre.make_offset_input(data['inputs'], src, canvas, pad, packed)
+    want = pre.make_offset_input(data['inputs'], src, canvas, pad)
     assert got.shape[1] == 6 and got[:, 3:].abs().max() > 0
     assert torch.equal(got, want)
 

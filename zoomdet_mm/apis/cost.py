@@ -117,9 +117,9 @@ def count_flops(model: nn.Module, batch: dict) -> Dict[str, float]:
     elif isinstance(pre, ZoomDetDataPreprocessor) and pre.enabled:
         sample = data['data_samples'][0]
         source = batch['inputs'][0][None].float()
-        small = pre.offset_input(source, [tuple(source.shape[-2:])],
-                                 [tuple(sample.img_shape)],
-                                 tuple(sample.batch_input_shape))
+        small = pre.make_offset_input(source, [tuple(source.shape[-2:])],
+                                      [tuple(sample.img_shape)],
+                                      tuple(sample.batch_input_shape))
         network = pre.zoom_generator.image_network
         if network is not None and any(p.numel()
                                        for p in network.parameters()):

@@ -89,7 +89,10 @@ def grid_bound_modules(detector: nn.Module) -> List[GridBindingMixin]:
             if isinstance(m, GridBindingMixin)]
 
 
-def _uniform_boxes(preprocessor: Optional[ZoomDetDataPreprocessor]) -> bool:
+def _boxes_stay_uniform(preprocessor: Optional[ZoomDetDataPreprocessor]
+                        ) -> bool:
+    """Whether the detector's boxes stay in the uniform canvas (LZU,
+    FOVEA's original-space training: ``box_space='uniform'``)."""
     return (preprocessor is not None and preprocessor.enabled
             and preprocessor.box_space == 'uniform')
 
@@ -105,7 +108,7 @@ def _binds(preprocessor: Optional[ZoomDetDataPreprocessor]) -> bool:
     grids of LZU / FOVEA's head, the request of ZoomDet-rb, or (disabled)
     "not zoomed"."""
     return preprocessor is not None and (
-        not preprocessor.enabled or _uniform_boxes(preprocessor)
+        not preprocessor.enabled or _boxes_stay_uniform(preprocessor)
         or _zooms_features(preprocessor))
 
 
@@ -301,9 +304,9 @@ def attach(model: nn.Module, keep_grid: bool = False) -> RemovableHandle:
             'the features; use one of them at a time'))
     if rb and preprocessor.enabled and not _zooms_features(preprocessor):
         raise RuntimeError(_STRAY_FEATURE_ZOOM)
-    if _uniform_boxes(preprocessor) and not bound:
+    if _boxes_stay_uniform(preprocessor) and not bound:
         raise RuntimeError(_NO_LZU)
-    if _uniform_boxes(preprocessor):
+    if _boxes_stay_uniform(preprocessor):
         _check_two_stage_fovea(detector, bound)
     handle = getattr(detector, _HANDLE, None)
     installed = handle is not None and handle.id in detector._forward_hooks

@@ -30,9 +30,10 @@ with mmyolo's formats around it:
   of every GT box before moving the unseen ones).
 - prediction: ``pad_param`` is the padding of the *source* (the letterboxed
   image the zoom samples): it moves into ``zoom_source_meta`` so that the
-  head does not subtract it from canvas boxes, and ``restore_predictions``
-  removes it after mapping the boxes back to the source (and computes the
-  GT zoom ratios at the letterboxed position).
+  head does not subtract it from canvas boxes, and
+  ``letterboxed_predictions_to_original`` removes it after mapping the
+  boxes back to the source (and computes the GT zoom ratios at the
+  letterboxed position).
 - a list of samples in training (``pseudo_collate``): the parent's path.
 - ZoomDet-rb (``zoom_on='features'``): the dict leaves with the GT still in
   source pixels; the ``FeatureZoomBackbone``'s request unpacks it, and
@@ -61,9 +62,10 @@ from mmengine.registry import DefaultScope
 from mmengine.structures import InstanceData
 from torch import Tensor
 
-from ...structures import ZoomGrid
-from .zoomdet import ZoomDetDataPreprocessor
+from ...structures import ZoomFrame, ZoomGrid
 from ..utils.grid_binding import FeatureZoomRequest
+from .spaces import predictions_to_original
+from .zoomdet import ZoomDetDataPreprocessor
 
 _NO_MMYOLO = (
     '{what} is a component for mmyolo detectors, but mmyolo is not '
@@ -82,6 +84,40 @@ def require_mmyolo(what: str) -> None:
 def is_yolo_batch(data_samples: Any) -> bool:
     """Whether ``data_samples`` is mmyolo's collated training dict."""
     return isinstance(data_samples, dict) and 'bboxes_labels' in data_samples
+
+
+def letterboxed_predictions_to_original(samples: Sequence[DetDataSample],
+                                        keep_grid: bool = False) -> None:
+    """``predictions_to_original`` with mmyolo's letterbox undone:
+    predicted boxes minus the source's padding (``pad_param``, in original
+    pixels: divided by the scale factor), clipped to the original image as
+    mmyolo's heads clip them; the GT zoom ratios are taken where the GT
+    lies in the letterboxed source (in place)."""
+    shifts = []
+    for sample in samples:
+        shift = _pad_shift(sample)
+        gt = sample.get('gt_instances', None)
+        kept = None
+        if shift is not None and gt is not None and 'bboxes' in gt:
+            kept = gt.bboxes
+            box = get_box_tensor(kept)
+            gt.bboxes = box + shift.to(box)
+        shifts.append((shift, kept))
+    predictions_to_original(samples, keep_grid=keep_grid)
+    for sample, (shift, kept) in zip(samples, shifts):
+        if shift is None:
+            continue
+        if kept is not None:
+            sample.gt_instances.bboxes = kept
+        if 'pred_instances' in sample:
+            pred = sample.pred_instances
+            box = get_box_tensor(pred.bboxes)
+            h, w = sample.metainfo['ori_shape'][:2]
+            moved = box - shift.to(box)
+            moved[:, 0::2] = moved[:, 0::2].clamp(0, w)
+            moved[:, 1::2] = moved[:, 1::2].clamp(0, h)
+            pred.bboxes = type(pred.bboxes)(moved) if isinstance(
+                pred.bboxes, BaseBoxes) else moved
 
 
 @MODELS.register_module()
@@ -210,41 +246,8 @@ class ZoomDetYOLOv5DataPreprocessor(ZoomDetDataPreprocessor):
             out.append(sample)
         return out
 
-    @staticmethod
-    def restore_predictions(samples: Sequence[DetDataSample],
-                            keep_grid: bool = False) -> None:
-        """``ZoomDetDataPreprocessor.restore_predictions`` with mmyolo's
-        letterbox undone: predicted boxes minus the source's padding
-        (``pad_param``, in original pixels: divided by the scale factor),
-        clipped to the original image as mmyolo's heads clip them; the GT
-        zoom ratios are taken where the GT lies in the letterboxed source.
-        """
-        shifts = []
-        for sample in samples:
-            shift = _pad_shift(sample)
-            gt = sample.get('gt_instances', None)
-            kept = None
-            if shift is not None and gt is not None and 'bboxes' in gt:
-                kept = gt.bboxes
-                box = get_box_tensor(kept)
-                gt.bboxes = box + shift.to(box)
-            shifts.append((shift, kept))
-        ZoomDetDataPreprocessor.restore_predictions(samples,
-                                                    keep_grid=keep_grid)
-        for sample, (shift, kept) in zip(samples, shifts):
-            if shift is None:
-                continue
-            if kept is not None:
-                sample.gt_instances.bboxes = kept
-            if 'pred_instances' in sample:
-                pred = sample.pred_instances
-                box = get_box_tensor(pred.bboxes)
-                h, w = sample.metainfo['ori_shape'][:2]
-                moved = box - shift.to(box)
-                moved[:, 0::2] = moved[:, 0::2].clamp(0, w)
-                moved[:, 1::2] = moved[:, 1::2].clamp(0, h)
-                pred.bboxes = type(pred.bboxes)(moved) if isinstance(
-                    pred.bboxes, BaseBoxes) else moved
+    #: The BoxWarpHook's call on predictions: mmyolo's letterbox undone too.
+    restore_predictions = staticmethod(letterboxed_predictions_to_original)
 
 
 def _unpack(metas: Sequence[dict], labels: Tensor) -> List[DetDataSample]:
@@ -301,5 +304,6 @@ def _pad_shift(sample: DetDataSample) -> Optional[Tensor]:
     if pad is None:
         return None
     top, _, left, _ = (float(p) for p in pad)
-    sx, sy = source_meta.get('scale_factor', (1.0, 1.0))
-    return torch.tensor([left / sx, top / sy, left / sx, top / sy])
+    # in float64, then float32: the division in double, as Python's
+    shift = torch.tensor([left, top, left, top], dtype=torch.float64)
+    return ZoomFrame.of_meta(source_meta).to_original(shift).float()
