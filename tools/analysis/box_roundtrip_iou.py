@@ -46,7 +46,7 @@ from mmengine.dataset import BaseDataset, pseudo_collate
 from torch import Tensor
 
 from zoomdet_mm.evaluation.zoom_ratio_metric import SIZE_BUCKETS
-from zoomdet_mm.structures import (ZoomGrid, aligned_iou, box_area,
+from zoomdet_mm.structures import (ZoomFrame, aligned_iou, box_area,
                                    clip_and_hold, corner_displacement)
 
 # the sibling script (this script's folder is first on sys.path)
@@ -70,15 +70,14 @@ def iou_lower_bound(boxes: Tensor, tau: Tensor) -> Tensor:
         min=torch.finfo(area.dtype).tiny)).clamp(min=0)
 
 
-def roundtrip(grid: ZoomGrid, gt: Tensor, scale: Tensor,
-              mode: str) -> Dict[str, Tensor]:
+def roundtrip(frame: ZoomFrame, gt: Tensor, mode: str) -> Dict[str, Tensor]:
     """``(N,)`` IoU, corner displacement tau and sec. 3.5 bound of GT boxes
-    ``(N, 4)`` (xyxy, original pixels) after the canvas and back, in
-    original pixels; ``scale``: the ``(4,)`` xyxy original -> source
-    factors."""
-    source = (gt * scale).to(grid.grid.device)
+    ``(N, 4)`` (xyxy, original pixels, float64) after the canvas and back,
+    in original pixels; ``frame``: the image's frames, with its grid."""
+    grid = frame.grid
+    source = frame.from_original(gt).to(grid.grid.device)
     zoomed = grid.to_zoomed([source], mode=mode)
-    back = grid.to_source(zoomed)[0].cpu().double() / scale
+    back = frame.to_original(grid.to_source(zoomed)[0].cpu().double())
     tau = corner_displacement(back, gt)
     return dict(iou=aligned_iou(back, gt), tau=tau,
                 bound=iou_lower_bound(gt, tau))
@@ -98,15 +97,13 @@ def measure(model: nn.Module, dataset: BaseDataset, num_images: int
             data = model.data_preprocessor(pseudo_collate([dataset[index]]),
                                            False)
         sample = data['data_samples'][0]
-        sx, sy = sample.zoom_source_meta['scale_factor']
-        scale = torch.tensor([sx, sy, sx, sy], dtype=torch.float64)
+        frame = ZoomFrame.of_meta(sample.zoom_source_meta, sample.zoom_grid)
         height, width = sample.zoom_source_meta['ori_shape'][:2]
         gt = clip_and_hold(box_tensor(sample.gt_instances.bboxes).cpu()
                            .double(), height, width, min_size=0.0)
         areas.append(box_area(gt))
         for mode in MODES:
-            for key, value in roundtrip(sample.zoom_grid, gt, scale,
-                                        mode).items():
+            for key, value in roundtrip(frame, gt, mode).items():
                 parts[mode][key].append(value)
         if (index + 1) % 50 == 0 or index + 1 == num_images:
             print(f'  {index + 1}/{num_images} images '

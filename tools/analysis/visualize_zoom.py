@@ -59,7 +59,7 @@ from torch import Tensor
 import zoomdet_mm
 from zoomdet_mm.evaluation.zoom_ratio_metric import SIZE_BUCKETS
 from zoomdet_mm.models import ZoomDetDataPreprocessor
-from zoomdet_mm.structures import box_area
+from zoomdet_mm.structures import ZoomFrame, box_area
 from zoomdet_mm.visualization import colorize, draw_boxes, side_by_side
 from zoomdet_mm.visualization.panels import displacement_map, tensor_to_image
 
@@ -226,10 +226,9 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
         data = model.data_preprocessor(copy.deepcopy(batch), False)
         sample = data['data_samples'][0]
         grid = sample.zoom_grid
-        sx, sy = sample.zoom_source_meta['scale_factor']
         gt = box_tensor(sample.gt_instances.bboxes).float().cpu()
-        gt_source = (gt * gt.new_tensor([sx, sy, sx, sy])).to(
-            grid.grid.device)
+        gt_source = ZoomFrame.of_meta(sample.zoom_source_meta).from_original(
+            gt).to(grid.grid.device)
         gt_zoomed = grid.to_zoomed([gt_source])[0]
         ratios = grid.magnification([gt_source])[0].cpu()
         canvas = grid.warp(source_image[None].to(grid.grid.device).float())

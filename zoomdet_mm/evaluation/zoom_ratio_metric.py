@@ -7,7 +7,7 @@ from mmdet.registry import METRICS
 from mmdet.structures.bbox import BaseBoxes
 from mmengine.evaluator import BaseMetric
 
-from ..structures import original_box_ratios
+from ..structures import ZoomFrame
 
 #: COCO's size edges on box area, in original-image pixels^2.
 SIZE_BUCKETS: Tuple[Tuple[str, float, float], ...] = (
@@ -62,8 +62,9 @@ class ZoomRatioMetric(BaseMetric):
             ratios = sample.get('zoom_gt_ratios')
             grid = sample.get('zoom_grid')
             if ratios is None and grid is not None:
-                ratios = original_box_ratios(
-                    grid, boxes, sample.get('scale_factor', (1.0, 1.0)))
+                ratios = ZoomFrame(
+                    tuple(sample.get('scale_factor', (1.0, 1.0))),
+                    grid=grid).zoom_ratios(boxes)
             if ratios is None:
                 mask = box = torch.ones(len(boxes))
             else:

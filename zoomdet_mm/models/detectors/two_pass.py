@@ -19,6 +19,7 @@ from mmengine.model import BaseModel
 from mmengine.optim import OptimWrapper
 from torch import Tensor
 
+from ...structures import ZoomFrame
 from ..data_preprocessors import ZoomDetDataPreprocessor
 from ..zoom_generators.kde import (PREVIOUS_BOXES_KEY, PREVIOUS_SCORES_KEY,
                                   SALIENCY_KEY, TEST_SALIENCIES)
@@ -183,8 +184,7 @@ class TwoPassZoomDetector(BaseModel):
         if self.max_boxes is not None and scores.numel() > self.max_boxes:
             scores, order = scores.topk(self.max_boxes)
             boxes = boxes[order]
-        sx, sy = sample.metainfo.get('scale_factor', (1.0, 1.0))
-        boxes = boxes * boxes.new_tensor([sx, sy, sx, sy])
+        boxes = ZoomFrame.of_meta(sample.metainfo).from_original(boxes)
         return boxes.cpu(), scores.cpu()
 
 

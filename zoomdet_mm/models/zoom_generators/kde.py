@@ -14,7 +14,7 @@ from mmdet.structures.bbox import BaseBoxes, get_box_tensor
 from mmengine.logging import print_log
 from torch import Tensor
 
-from ...structures import ZoomGrid, box_kde
+from ...structures import ZoomFrame, ZoomGrid, box_kde
 from .base import ZoomGenerator, ZoomLayout
 from .saliency import check_lattice, lattice_grid
 
@@ -378,8 +378,7 @@ class KDEGenerator(ZoomGenerator):
             if training:
                 b = self.jittered(b)
             else:
-                sx, sy = s.metainfo.get('scale_factor', (1.0, 1.0))
-                b = b * b.new_tensor([sx, sy, sx, sy])
+                b = ZoomFrame.of_meta(s.metainfo).from_original(b)
             out.append(b)
         return out
 
