@@ -38,7 +38,7 @@ class ZoomGenerator(BaseModule):
     training) -> ZoomGrid``.
 
     ``small`` is the ``(B, C, h, w)`` uniform, normalised copy of the batch
-    (``ZoomDetDataPreprocessor.offset_input``), image ``i`` in its top-left
+    (``ZoomDetDataPreprocessor.make_offset_input``), image ``i`` in its top-left
     ``layout.small_shapes[i]``. ``samples`` are the batch's data samples
     with their GT still in source pixels (in training; at test they may
     carry no GT). The grid maps every canvas pixel centre to a source
@@ -46,10 +46,6 @@ class ZoomGenerator(BaseModule):
     generator whose output does not depend on how the batch is padded or
     composed gives every image the same grid alone or batched.
     """
-
-    #: Whether the generator reads the samples' GT boxes in training: the
-    #: preprocessor then hands them over in source pixels.
-    uses_gt: bool = False
 
     @property
     def image_network(self) -> Optional[nn.Module]:

@@ -131,7 +131,6 @@ class KDEGenerator(ZoomGenerator):
             only.
     """
 
-    uses_gt = True
     #: It reads ``zoom_previous_boxes`` (``TwoPassZoomDetector`` wraps it).
     reads_previous_boxes = True
 
