@@ -321,3 +321,29 @@ def test_the_grid_is_released_after_the_unwarp_and_ratios_stay(keep_grid):
     torch.testing.assert_close(ratios['box'],
                                grid.box_magnification([source])[0])
     assert ratios['mask'][0] > 1.1  # the centre is magnified
+
+
+# ----------------------------------------------------------------------
+# a training sample without annotations (issue 29)
+# ----------------------------------------------------------------------
+def test_a_training_sample_without_gt_instances_has_no_boxes():
+    """A semi-supervised or custom pipeline may pack no ``gt_instances``
+    (mmdet's own preprocessor accepts it): under the zoom it trains as an
+    image with no boxes, beside a sample with boxes in the same batch."""
+    pre = zoom_with(RadialOffsets())
+    with_gt = sample(48, 64, [[12., 20., 24., 30.], [30., 30., 40., 40.]])
+    bare = DetDataSample(metainfo=dict(img_shape=(48, 64),
+                                       ori_shape=(48, 64),
+                                       scale_factor=(1.0, 1.0)))
+    assert 'gt_instances' not in bare
+    images = [torch.randint(0, 256, (3, 48, 64), dtype=torch.uint8)
+              for _ in range(2)]
+    out = pre({'inputs': images, 'data_samples': [with_gt, bare]},
+              training=True)['data_samples']
+    empty = out[1].gt_instances
+    assert empty.bboxes.shape == (0, 4) and empty.labels.shape == (0, )
+    assert empty.labels.dtype == torch.long
+    assert out[1].zoom_unseen == 0 and out[1].zoom_ratios.ratios.numel() == 0
+    assert len(out[0].gt_instances) == 2
+    logged = pre.loss_zoom(out)
+    assert torch.isfinite(logged['loss_zoom'])
