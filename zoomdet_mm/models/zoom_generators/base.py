@@ -38,8 +38,8 @@ class ZoomGenerator(BaseModule):
     training) -> ZoomGrid``.
 
     ``small`` is the ``(B, C, h, w)`` uniform, normalised copy of the batch
-    (``ZoomDetDataPreprocessor.make_offset_input``), image ``i`` in its top-left
-    ``layout.small_shapes[i]``. ``samples`` are the batch's data samples
+    (``ZoomDetDataPreprocessor.make_offset_input``), image ``i`` in its
+    top-left ``layout.small_shapes[i]``. ``samples`` are the batch's data samples
     with their GT still in source pixels (in training; at test they may
     carry no GT). The grid maps every canvas pixel centre to a source
     position and is differentiable in the generator's parameters. A
