@@ -352,7 +352,6 @@ class ZoomDetDataPreprocessor(SourceBatchPreprocessor):
                 inputs, samples = augment(inputs, samples)
         return {'inputs': inputs, 'data_samples': samples}
 
-
     def _source_batch(self, data: dict, training: bool
                       ) -> Tuple[dict, Optional[List[Tensor]]]:
         """``source_batch``, its memory kept apart where the warp's
@@ -539,7 +538,6 @@ class ZoomDetDataPreprocessor(SourceBatchPreprocessor):
         out['zoom_unseen_boxes'] = m.new_tensor(
             float(sum(s.metainfo.get('zoom_unseen', 0) for s in samples)))
         return out
-
 
     #: Called by the BoxWarpHook on predictions (``predictions_to_original``;
     #: a subclass with another source, e.g. mmyolo's letterbox, overrides it).

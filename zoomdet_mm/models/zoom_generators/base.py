@@ -39,9 +39,9 @@ class ZoomGenerator(BaseModule):
 
     ``small`` is the ``(B, C, h, w)`` uniform, normalised copy of the batch
     (``ZoomDetDataPreprocessor.make_offset_input``), image ``i`` in its
-    top-left ``layout.small_shapes[i]``. ``samples`` are the batch's data samples
-    with their GT still in source pixels (in training; at test they may
-    carry no GT). The grid maps every canvas pixel centre to a source
+    top-left ``layout.small_shapes[i]``. ``samples`` are the batch's data
+    samples with their GT still in source pixels (in training; at test they
+    may carry no GT). The grid maps every canvas pixel centre to a source
     position and is differentiable in the generator's parameters. A
     generator whose output does not depend on how the batch is padded or
     composed gives every image the same grid alone or batched.
