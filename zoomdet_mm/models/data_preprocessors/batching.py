@@ -98,11 +98,9 @@ class SourceBatchPreprocessor(DetDataPreprocessor):
 
         On CPU it is a view of memory this preprocessor keeps from call to
         call, unless autograd may hold the source until a later backward
-        (``keep``). glibc hands a block this large (84 MB for four 1536 x
-        1152 frames) back to the system when it is freed, and a fresh one
-        costs a page fault per 4 KB on first touch: the cast into new
-        memory took about twice as long as into reused memory here. (CUDA's
-        caching allocator reuses its blocks already.)
+        (``keep``): glibc hands a block this large back to the system when
+        it is freed, and a fresh one costs a page fault per page on first
+        touch. (CUDA's caching allocator reuses its blocks already.)
         """
         device = torch.device(device)
         if keep or device.type != 'cpu':

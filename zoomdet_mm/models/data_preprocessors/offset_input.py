@@ -38,10 +38,9 @@ def small_shapes(canvas_shapes: Sequence[Shape],
 def area_downsample(image: Tensor, size: Shape) -> Tensor:
     """``(1, C, H, W)`` float -> ``(1, C, *size)``, each output pixel the
     mean of its footprint (the adaptive pooling's windows). For an integer
-    reduction the footprint's rows are summed first, then its columns:
-    1.7x faster on CPU than ``avg_pool2d`` at 1536 x 1152, and of integer
-    pixel values (a cast uint8 image) the same value, both sums being
-    exact."""
+    reduction the footprint's rows are summed first, then its columns
+    (cheaper on CPU than ``avg_pool2d``); of integer pixel values (a cast
+    uint8 image) the same value, both sums being exact."""
     (hs, ws), (h, w) = image.shape[-2:], size
     if hs % h or ws % w:
         return F.adaptive_avg_pool2d(image, size)
@@ -54,9 +53,9 @@ def footprint_range(image: Tensor, size: Shape) -> Tensor:
     """``(1, C, H, W)`` float or uint8 -> ``(1, C, *size)`` float: per
     channel, max - min over each output pixel's footprint
     (``area_downsample``'s windows). For an integer reduction the rows of
-    a footprint are reduced first: a reduction over whole contiguous rows,
-    3x faster on CPU than ``max_pool2d`` and than reducing along the width
-    first, and 3x faster again on uint8 (exact: max >= min)."""
+    a footprint are reduced first, a reduction over whole contiguous rows
+    (cheaper on CPU than ``max_pool2d`` or the width first), in uint8 for
+    a uint8 image (exact: max >= min, the difference cannot wrap)."""
     (hs, ws), (h, w) = image.shape[-2:], size
     if hs % h or ws % w:
         image = image if image.is_floating_point() else image.float()

@@ -181,9 +181,8 @@ class ZoomDetDataPreprocessor(SourceBatchPreprocessor):
         offset_net: config of the offset network (default ``OffsetNet``).
         zoom_loss: config of the loss (``ZoomLoss``).
         downsample: the generator's input is the uniform canvas
-            downsampled by this factor (>= 1). 2 keeps the FLOPs of the
-            paper's OffsetNet within Table 8's +3.7 % of Faster R-CNN at
-            800 x 1333.
+            downsampled by this factor (>= 1); 2, the paper's, keeps the
+            offset network's cost small beside the detector's.
         offset_input: how that input is resampled from the source:
             ``'area'`` (each pixel the mean of its footprint in the source,
             so an object smaller than the footprint still shows as a faint
@@ -201,8 +200,7 @@ class ZoomDetDataPreprocessor(SourceBatchPreprocessor):
         detection_grad: whether the detection loss trains the offset
             network through the warp (the paper: both losses do). False
             leaves it to the zoom loss alone and saves the backward pass
-            through the detector's frozen stem to its input (about a
-            quarter of a Faster R-CNN R50 training step on CPU).
+            through the detector's frozen stem to its input.
         box_space: where the detector's boxes live. ``'zoomed'`` (ZoomDet,
             Saliency, FOVEA here): the GT moves onto the canvas and the
             hook maps predictions back. ``'uniform'`` (LZU, and FOVEA's
