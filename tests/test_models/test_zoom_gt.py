@@ -347,3 +347,49 @@ def test_a_training_sample_without_gt_instances_has_no_boxes():
     assert len(out[0].gt_instances) == 2
     logged = pre.loss_zoom(out)
     assert torch.isfinite(logged['loss_zoom'])
+
+
+# ----------------------------------------------------------------------
+# the moves between spaces as free functions (the hook, ZoomDet-rb and the
+# tools call them without a preprocessor)
+# ----------------------------------------------------------------------
+def test_the_free_functions_move_a_sample_to_the_canvas_and_back():
+    """``set_canvas_meta`` + ``samples_to_canvas`` put a sample's GT on the
+    canvas by the grid; ``predictions_to_original`` brings boxes predicted
+    there back to original pixels through the source's ``scale_factor``
+    and restores the source metainfo; the preprocessor's own
+    ``restore_predictions`` is that function."""
+    from zoomdet_mm.models import ZoomDetDataPreprocessor
+    from zoomdet_mm.models.data_preprocessors import (predictions_to_original,
+                                                      samples_to_canvas,
+                                                      set_canvas_meta)
+    from zoomdet_mm.models.data_preprocessors.instances import InstanceZoom
+    from zoomdet_mm.structures import ZoomGrid
+    assert ZoomDetDataPreprocessor.restore_predictions is \
+        predictions_to_original
+    src, canvas = (48, 64), (40, 56)
+    offsets = RadialOffsets()(torch.zeros(1, 3, *canvas))
+    grid = ZoomGrid.from_offsets(offsets, src, canvas)
+    original = torch.tensor([[24., 40., 48., 60.], [60., 60., 80., 80.]])
+    s = DetDataSample(metainfo=dict(img_shape=src, ori_shape=(96, 128),
+                                    scale_factor=(0.5, 0.5)))
+    s.gt_instances = InstanceData(bboxes=original * 0.5,
+                                  labels=torch.zeros(2, dtype=torch.long))
+    set_canvas_meta([s], [canvas], canvas, pad_size_divisor=1)
+    assert s.img_shape == canvas and s.scale_factor == (1.0, 1.0)
+    assert s.zoom_source_meta['ori_shape'] == (96, 128)
+    samples_to_canvas(grid, [s], True,
+                      InstanceZoom(MODELS.build(dict(type='ZoomLoss')),
+                                   box_transform='exact'))
+    on_canvas = grid.to_zoomed([original * 0.5], mode='exact')[0]
+    assert torch.equal(s.gt_instances.bboxes, on_canvas)
+    assert s.zoom_ratios.ratios.numel() == 2
+    s.pred_instances = InstanceData(bboxes=on_canvas.clone(),
+                                    scores=torch.ones(2),
+                                    labels=torch.zeros(2, dtype=torch.long))
+    s.gt_instances.bboxes = original  # a test pipeline's GT: original px
+    predictions_to_original([s])
+    torch.testing.assert_close(s.pred_instances.bboxes, original,
+                               atol=0.05, rtol=0)
+    assert s.ori_shape == (96, 128) and s.scale_factor == (0.5, 0.5)
+    assert 'zoom_grid' not in s and s.zoom_gt_ratios['box'].shape == (2, )
