@@ -16,6 +16,7 @@ import glob
 import os.path as osp
 import random
 
+import numpy as np
 import pytest
 import torch
 import torch.nn as nn
@@ -138,7 +139,9 @@ def tiny_loader(cfg: Config, data: dict, split: str,
 
 
 def first_batch(cfg: Config, data: dict, split: str) -> dict:
+    # Mosaic and the affine draw from numpy too (no worker seeds it here)
     random.seed(0)
+    np.random.seed(0)
     torch.manual_seed(0)
     loader = Runner.build_dataloader(tiny_loader(cfg, data, split), seed=0)
     return next(iter(loader))
