@@ -35,7 +35,7 @@ from mmengine.structures import InstanceData
 from zoom_helpers import boxes_of, zoomdet_cfg
 
 from zoomdet_mm.models import FoveaFCOSHead
-from zoomdet_mm.structures import original_box_ratios
+from zoomdet_mm.structures import ZoomFrame
 
 REPO = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
 YOLO_ZOOM_CFG = ('configs/uav/visdrone/'
@@ -292,10 +292,9 @@ def image_zoom_ratio(runner: Runner) -> float:
     batch = next(iter(runner.test_dataloader))
     with torch.no_grad():
         data = runner.model.data_preprocessor(batch, False)
-    ratios = [original_box_ratios(
-        s.zoom_feature_grid, boxes_of(s.gt_instances),
-        s.zoom_source_meta['scale_factor'])['box']
-        for s in data['data_samples']]
+    ratios = [ZoomFrame.of_meta(s.zoom_source_meta, s.zoom_feature_grid)
+              .zoom_ratios(boxes_of(s.gt_instances))['box']
+              for s in data['data_samples']]
     return float(torch.cat(ratios).mean())
 
 

@@ -35,7 +35,7 @@ from mmdet.registry import DATASETS  # noqa: E402
 from mmdet.structures import DetDataSample  # noqa: E402
 from mmyolo.registry import MODELS  # noqa: E402
 from zoomdet_mm.models import ZoomDetYOLOv5DataPreprocessor  # noqa: E402
-from zoomdet_mm.structures import ZoomGrid, original_box_ratios  # noqa: E402
+from zoomdet_mm.structures import ZoomFrame, ZoomGrid  # noqa: E402
 
 REPO = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
 UAV = {'visdrone': 'VisDroneDataset', 'uavdt': 'UAVDTDataset',
@@ -254,11 +254,11 @@ def test_letterboxed_predictions_and_gt_ratios_under_a_real_zoom():
     want[:, 1::2] = want[:, 1::2].clamp(0, 24)
     torch.testing.assert_close(s.pred_instances.bboxes, want)
     assert torch.equal(s.gt_instances.bboxes, gt)
-    ratios = original_box_ratios(grid, gt + torch.tensor([0., 4., 0., 4.]),
-                                 (2.0, 2.0))
+    frame = ZoomFrame((2.0, 2.0), grid=grid)
+    ratios = frame.zoom_ratios(gt + torch.tensor([0., 4., 0., 4.]))
     torch.testing.assert_close(s.zoom_gt_ratios['box'], ratios['box'])
-    assert not torch.allclose(ratios['box'], original_box_ratios(
-        grid, gt, (2.0, 2.0))['box'])  # the padding matters here
+    assert not torch.allclose(ratios['box'], frame.zoom_ratios(gt)['box'])
+    # the padding matters here
     assert s.pad_param == pad and tuple(s.ori_shape) == (24, 32)
 
 

@@ -3,7 +3,7 @@ import pytest
 import torch
 from zoom_fields import radial_zoom_offsets, random_boxes
 
-from zoomdet_mm.structures import ZoomFrame, ZoomGrid, original_box_ratios
+from zoomdet_mm.structures import ZoomFrame, ZoomGrid
 
 SCALE = (0.8333333333333334, 0.7291666666666666)  # as mmdet's Resize gives
 
@@ -59,10 +59,9 @@ def test_canvas_side_goes_through_the_grid_as_before(gen):
     assert torch.equal(frame.original_to_canvas(original, mode='exact'),
                        grid.to_zoomed([source], mode='exact')[0])
     ratios = frame.zoom_ratios(original)
-    old = original_box_ratios(grid, original, SCALE)
-    assert ratios.keys() == old.keys() == {'mask', 'box'}
-    for key in ratios:
-        assert torch.equal(ratios[key], old[key])
+    assert ratios.keys() == {'mask', 'box'}
+    assert torch.equal(ratios['mask'], grid.magnification([source])[0])
+    assert torch.equal(ratios['box'], grid.box_magnification([source])[0])
     # a non-uniform zoom: the ratios are not all the uniform 1
     assert (ratios['box'] - 1).abs().max() > 0.05
 

@@ -23,7 +23,7 @@ from mmcv.image import rescale_size
 from mmengine.utils import ProgressBar
 from torch import Tensor
 
-from ..structures import box_kde
+from ..structures import ZoomFrame, box_kde
 from ..visualization import heat_map_with_bar
 
 PICTURE_SIZE = (720, 400)  # (w, h) of the heat map and its bar
@@ -99,7 +99,7 @@ def kde_prior(images: Sequence[dict], boxes: Dict[int, List[List[float]]],
     for img in images:
         sx, sy = source_scale(img['height'], img['width'], resize)
         b = torch.tensor(boxes[img['id']], dtype=torch.float64).reshape(-1, 4)
-        b = b * b.new_tensor([sx, sy, sx, sy])
+        b = ZoomFrame((sx, sy)).from_original(b)
         shape = (round(img['height'] * sy), round(img['width'] * sx))
         total += box_kde([b], [shape], lattice, bw, amp)[0]
         progress.update()

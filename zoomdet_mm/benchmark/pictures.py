@@ -14,7 +14,7 @@ import numpy as np
 import torch
 from mmengine.dataset import pseudo_collate
 
-from ..structures import ZoomGrid
+from ..structures import ZoomFrame, ZoomGrid
 from ..visualization import (draw_boxes, found_missed_panels,
                              heat_map_with_bar, panel_grid)
 from ..visualization.panels import tensor_to_image
@@ -30,14 +30,6 @@ CROP_SIZE = (PICTURE_CELL[0] // CROP_SCALE, PICTURE_CELL[1] // CROP_SCALE)
 def _boxes(instances) -> np.ndarray:
     boxes = instances.bboxes
     return (boxes.tensor if hasattr(boxes, 'tensor') else boxes).cpu().numpy()
-
-
-def _original_to_source(boxes: np.ndarray,
-                        scale_factor: Tuple[float, float]) -> np.ndarray:
-    """``(N, 4)`` xyxy boxes from original-image pixels to the zoom's
-    source pixels (the source is the original resized by ``(sx, sy)``)."""
-    sx, sy = scale_factor
-    return boxes * [sx, sy, sx, sy]
 
 
 def zoom_panels(sample, pixels: torch.Tensor, gt: np.ndarray
@@ -56,11 +48,11 @@ def zoom_panels(sample, pixels: torch.Tensor, gt: np.ndarray
     """
     # LZU: boxes stay uniform; the image's zoom is the feature grid
     grid: ZoomGrid = sample.get('zoom_feature_grid', sample.zoom_grid)
-    scale_factor = sample.metainfo['zoom_source_meta']['scale_factor']
+    frame = ZoomFrame.of_meta(sample.metainfo['zoom_source_meta'])
     canvas = tensor_to_image(grid.warp(pixels[None].float().to(
         grid.grid.device))[0])
-    warped = grid.to_zoomed([torch.from_numpy(
-        _original_to_source(gt, scale_factor)).float()])[0]
+    warped = grid.to_zoomed([frame.from_original(
+        torch.from_numpy(gt).float())])[0]
     return [draw_boxes(canvas, warped, (0, 255, 0)),
             heat_map_with_bar(grid.pixel_magnification(0), vmin=0.0,
                               vmax=3.0, label='magnification (x uniform)',

@@ -9,11 +9,11 @@ from .boxes import (aligned_iou, box_area, clip_and_hold, corner_displacement,
 from .coords import normalized_to_pixel, pixel_to_normalized
 from .frames import ZoomFrame
 from .saliency import attraction, box_kde, gaussian_kernel_1d
-from .zoom_grid import ZoomGrid, original_box_ratios
+from .zoom_grid import ZoomGrid
 from .zoom_loss import zoom_loss
 
 __all__ = [
-    'ZoomGrid', 'original_box_ratios', 'zoom_loss', 'aligned_iou',
+    'ZoomGrid', 'zoom_loss', 'aligned_iou',
     'box_area', 'clip_and_hold', 'corner_displacement', 'sort_corners',
     'normalized_to_pixel', 'pixel_to_normalized', 'attraction', 'box_kde',
     'gaussian_kernel_1d'

@@ -9,11 +9,11 @@ Three measures, each 1.0 under the uniform resize:
 * ``pixel_magnification``: the local area magnification at each canvas
   pixel, for pictures of a zoom.
 
-``original_box_ratios`` gives the first two for boxes in original-image
+``ZoomFrame.zoom_ratios`` gives the first two for boxes in original-image
 pixels (the metric's and the logs' view).
 """
 import math
-from typing import TYPE_CHECKING, Dict, List, Optional, Sequence, Tuple
+from typing import TYPE_CHECKING, List, Optional, Sequence, Tuple
 
 import torch
 from torch import Tensor
@@ -109,18 +109,3 @@ def pixel_magnification(points: Tensor,
     kx, ky = uniform_scale
     return (kx * ky) / det.clamp(min=1e-12)
 
-
-def original_box_ratios(grid: 'ZoomGrid', boxes: Tensor,
-                        scale_factor: Tuple[float, float]
-                        ) -> Dict[str, Tensor]:
-    """Both zoom ratios of one image's boxes given in original-image pixels
-    (the source is the original resized by ``scale_factor = (sx, sy)``):
-    ``mask`` (``magnification``, eq. 9) and ``box``
-    (``box_magnification``, the paper's ZR), ``(N,)`` each, on the CPU,
-    without gradient."""
-    sx, sy = scale_factor
-    source = boxes.to(grid.grid.device, torch.float32) * torch.tensor(
-        [sx, sy, sx, sy], device=grid.grid.device)
-    with torch.no_grad():
-        return dict(mask=grid.magnification([source])[0].cpu(),
-                    box=grid.box_magnification([source])[0].cpu())

@@ -54,9 +54,8 @@ from torch import Tensor
 from . import box_transforms, grid_constructors, magnification, resampling
 from .grid_layout import Shape, Shapes, as_shapes
 from .grid_search import Search
-from .magnification import original_box_ratios
 
-__all__ = ['ZoomGrid', 'original_box_ratios']
+__all__ = ['ZoomGrid']
 
 
 class ZoomGrid:
