@@ -18,12 +18,10 @@ tool counts them. Example::
 import argparse
 import copy
 import tempfile
-from functools import partial
 from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 import torch
-from mmengine.analysis import get_model_complexity_info
 from mmengine.analysis.print_helper import _format_size
 from mmengine.config import Config, DictAction
 from mmengine.model import revert_sync_batchnorm
@@ -32,8 +30,8 @@ from mmengine.runner import Runner
 
 from mmdet.registry import MODELS
 
-from zoomdet_mm.apis import attach, count_flops
-from zoomdet_mm.engine.box_warp import feature_grids, zoom_preprocessor
+from zoomdet_mm.apis import attach, count_flops, detector_flops
+from zoomdet_mm.engine.box_warp import zoom_preprocessor
 
 
 def parse_args(argv: Optional[Sequence[str]]) -> argparse.Namespace:
@@ -46,21 +44,6 @@ def parse_args(argv: Optional[Sequence[str]]) -> argparse.Namespace:
                         help='override some settings in the used config, '
                         'as mmdet\'s tools take them (key=value)')
     return parser.parse_args(argv)
-
-
-def detector_flops(model: torch.nn.Module, data: dict) -> float:
-    """What mmdet's tool counts: the detector traced on the preprocessed
-    ``data`` (the canvas, for a zoom)."""
-    forward = model.forward
-    model.forward = partial(forward, data_samples=data['data_samples'])
-    try:
-        with feature_grids(model, data['inputs'], data['data_samples']):
-            info = get_model_complexity_info(
-                model, inputs=(data['inputs'], ), show_table=False,
-                show_arch=False)
-    finally:
-        model.forward = forward
-    return float(info['flops'])
 
 
 def count(cfg: Config, num_images: int) -> Dict[str, object]:

@@ -6,10 +6,11 @@ by ``mmdet.apis.init_detector`` or held by ``DetInferencer``::
     result = inference_detector(model, image)   # boxes in image pixels
 """
 from ..engine import attach, detach
-from .cost import (allocator_settings, count_flops, paired_ratio_quartiles,
-                   round_robin_samples, time_round_robin)
+from .cost import (allocator_settings, count_flops, detector_flops,
+                   paired_ratio_quartiles, round_robin_samples,
+                   time_round_robin)
 
 __all__ = [
     'attach', 'detach', 'allocator_settings', 'count_flops',
-    'paired_ratio_quartiles', 'round_robin_samples', 'time_round_robin'
+    'detector_flops', 'paired_ratio_quartiles', 'round_robin_samples', 'time_round_robin'
 ]

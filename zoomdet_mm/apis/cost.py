@@ -76,6 +76,22 @@ def paired_ratio_quartiles(numerator: List[float],
     return [q1, q2, q3]
 
 
+def detector_flops(model: nn.Module, data: dict) -> float:
+    """FLOPs of the detector traced on the preprocessed ``data`` (the
+    canvas, for a zoom): what mmdet's ``get_flops.py`` counts."""
+    forward = model.forward
+    model.forward = partial(forward, data_samples=data['data_samples'])
+    try:
+        # the tracer calls model(inputs): LZU's backbone gets its grids here
+        with feature_grids(model, data['inputs'], data['data_samples']):
+            info = get_model_complexity_info(
+                model, inputs=(data['inputs'], ), show_table=False,
+                show_arch=False)
+    finally:
+        model.forward = forward
+    return float(info['flops'])
+
+
 def count_flops(model: nn.Module, batch: dict) -> Dict[str, float]:
     """FLOPs (mmengine's multiply-add count) of one test forward on
     ``batch`` (a dataloader batch), and the parameters.
@@ -88,17 +104,7 @@ def count_flops(model: nn.Module, batch: dict) -> Dict[str, float]:
     returned feature level's.
     """
     data = model.data_preprocessor(copy.deepcopy(batch), False)
-    forward = model.forward
-    model.forward = partial(forward, data_samples=data['data_samples'])
-    try:
-        # the tracer calls model(inputs): LZU's backbone gets its grids here
-        with feature_grids(model, data['inputs'], data['data_samples']):
-            info = get_model_complexity_info(
-                model, inputs=(data['inputs'], ), show_table=False,
-                show_arch=False)
-    finally:
-        model.forward = forward
-    flops = float(info['flops'])
+    flops = detector_flops(model, data)
     pre = model.data_preprocessor
     if isinstance(pre, ZoomDetDataPreprocessor) and pre.enabled and \
             pre.zoom_on == 'features':
