@@ -55,7 +55,7 @@ METHODS: Dict[str, Row] = {
     'saliency-matched': Row(synthetic_config('saliency_512x384'),
                             iters='matched', matched_from='saliency'),
 }
-#: The paper's comparison samplers, as zoom generators (issue #11).
+#: The paper's comparison samplers, as zoom generators.
 GENERATOR_METHODS = ('saliency', 'fovea-lkde', 'fovea-kde', 'lzu',
                      'fovea-original', 'fovea-two-pass', 'saliency-matched')
 #: What ``make benchmark`` runs (``uniform-hires`` costs about as much as
