@@ -103,6 +103,9 @@ def test_zoomdet_is_its_first_measured_config_with_the_range_and_beta_1():
     loss_z, loss_f = pre_z.pop('zoom_loss'), pre_f.pop('zoom_loss')
     assert (loss_z.pop('beta'), loss_f.pop('beta')) == (1.0, 2.0)
     assert loss_z == loss_f and pre_z == pre_f
+    # the shared base's variables (put in place above)
+    assert zoomdet.pop('zoomdet_preprocessor')['field'] == 'separable'
+    assert zoomdet.pop('zoomdet_paper_preprocessor')['field'] == 'offsets'
     assert zoomdet == first
 
 

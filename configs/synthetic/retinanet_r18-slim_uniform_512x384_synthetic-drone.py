@@ -1,0 +1,5 @@
+# The uniform baseline of the synthetic drone benchmark with RetinaNet
+# (--detector retinanet): mmdet's plain Resize of each 1536 x 1152 frame to
+# the 512 x 384 canvas.
+_base_ = ['./_base_/synthetic_drone.py', './_base_/retinanet_r18-slim_p2.py',
+          './_base_/schedule_cpu.py']
