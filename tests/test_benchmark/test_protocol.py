@@ -117,3 +117,26 @@ def test_rows_resolve_extra_rows_and_name_the_fix(tmp_path):
         resolve_rows([], [f'no-such-row={tmp_path / "missing.py"}'])
     with pytest.raises(ValueError, match='unknown --methods'):
         resolve_rows(['no-such-row'])
+
+
+def test_every_detector_has_the_rows_of_the_proxy_question(tmp_path):
+    """uniform, uniform-matched, zoomdet and zoomdet-paper resolve to each
+    detector's own config, which builds that detector."""
+    for detector, model in (('fcos', 'FCOS'), ('faster-rcnn', 'FasterRCNN'),
+                            ('retinanet', 'RetinaNet')):
+        rows = resolve_rows(['uniform', 'uniform-matched', 'zoomdet',
+                             'zoomdet-paper'], detector=detector)
+        for name in ('uniform', 'zoomdet', 'zoomdet-paper'):
+            cfg = load_config(rows[name].config, str(tmp_path), (128, 96),
+                              (320, 240), 3, 0, str(tmp_path / 'w'))
+            assert cfg.model.type == model, (detector, name)
+        assert rows['uniform-matched'].config == rows['uniform'].config
+        assert rows['uniform-matched'].iters == 'matched'
+
+
+def test_a_row_a_detector_lacks_names_the_rows_it_has():
+    with pytest.raises(ValueError, match=r"no config of \['saliency'\].*"
+                       r"its rows are \[.*'zoomdet-paper'"):
+        resolve_rows(['uniform', 'saliency'], detector='faster-rcnn')
+    with pytest.raises(ValueError, match='unknown detector'):
+        resolve_rows(['uniform'], detector='yolo')

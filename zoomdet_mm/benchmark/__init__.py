@@ -23,9 +23,9 @@ from .keys import (PROTOCOL_VERSION, borrowed_weights_key, compute_match_file,
 from .options import (BenchmarkOptions, add_benchmark_arguments,
                       options_from_args)
 from .protocol import row_config, run_benchmark, run_command_line
-from .rows import (COLUMNS, DEFAULT_METHODS, GENERATOR_METHODS, MATCHED_TO,
-                   METHODS, Row, metric_value, resolve_rows,
-                   synthetic_config, timed_base)
+from .rows import (COLUMNS, DEFAULT_METHODS, DETECTORS, GENERATOR_METHODS,
+                   MATCHED_TO, METHODS, Row, detector_row, metric_value,
+                   resolve_rows, synthetic_config, timed_base)
 from .runs import (Clock, cached, read_results, run_borrowed, run_one,
                    write_results)
 from .tables import (BEGIN_MARKER, END_MARKER, GOALS, console_table,
@@ -40,9 +40,9 @@ __all__ = [
     'compute_match_file', 'cost_key', 'kde_prior_file', 'run_key',
     'train_ratio_key', 'BenchmarkOptions', 'add_benchmark_arguments',
     'options_from_args', 'row_config', 'run_benchmark', 'run_command_line',
-    'COLUMNS', 'DEFAULT_METHODS', 'GENERATOR_METHODS', 'MATCHED_TO',
-    'METHODS', 'Row', 'metric_value', 'resolve_rows', 'synthetic_config',
-    'timed_base',
+    'COLUMNS', 'DEFAULT_METHODS', 'DETECTORS', 'GENERATOR_METHODS',
+    'MATCHED_TO', 'METHODS', 'Row', 'detector_row', 'metric_value',
+    'resolve_rows', 'synthetic_config', 'timed_base',
     'Clock', 'cached', 'read_results', 'run_borrowed', 'run_one',
     'write_results', 'BEGIN_MARKER', 'END_MARKER', 'GOALS', 'console_table',
     'goal_check', 'markdown', 'render_tables', 'replace_marked_block',

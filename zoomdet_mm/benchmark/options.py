@@ -7,7 +7,7 @@ from typing import Optional, Sequence
 from mmengine.config import DictAction
 
 from ..datasets import SyntheticDroneSpec
-from .rows import DEFAULT_METHODS, METHODS
+from .rows import DEFAULT_METHODS, DETECTORS, METHODS
 
 _SPEC = SyntheticDroneSpec()
 
@@ -32,6 +32,7 @@ class BenchmarkOptions:
     split: str = 'test'
     seeds: Sequence[int] = (0, 1, 2)
     iters: int = 600
+    detector: str = 'fcos'
     methods: Sequence[str] = DEFAULT_METHODS
     method: Sequence[str] = ()
     timing_steps: int = 40
@@ -67,6 +68,9 @@ def add_benchmark_arguments(parser: argparse.ArgumentParser,
     add('--seeds', type=int, nargs='+', default=list(d.seeds))
     add('--iters', type=int, default=d.iters,
         help='iterations of a row with factor 1')
+    add('--detector', choices=DETECTORS, default=d.detector,
+        help="every row's detector: the slim FCOS, Faster R-CNN or "
+        'RetinaNet proxy (configs/synthetic/<detector>_r18-slim_*)')
     add('--methods', nargs='+', default=list(d.methods),
         help=f'rows to run, of {list(METHODS)} and --method')
     add('--method', action='append', default=list(d.method),

@@ -83,7 +83,8 @@ def run_benchmark(options: BenchmarkOptions,
         ValueError: an unknown row, or an extra row that is not
             ``NAME=CONFIG`` with an existing file.
     """
-    methods: Dict[str, Row] = resolve_rows(options.methods, options.method)
+    methods: Dict[str, Row] = resolve_rows(options.methods, options.method,
+                                             options.detector)
     # an extra row runs without being listed again in --methods
     names: List[str] = list(options.methods)
     for extra in options.method:
@@ -91,7 +92,8 @@ def run_benchmark(options: BenchmarkOptions,
             names.append(extra.partition('=')[0])
     seeds = list(options.seeds)
     log = log or Clock()
-    log(f'{title}: {names} x seeds {seeds}, {options.iters} '
+    log(f'{title}: {options.detector} {names} x seeds {seeds}, '
+        f'{options.iters} '
         f'iterations, canvas {tuple(options.canvas)}, scored on the '
         f'{options.split} split')
     spec = SyntheticDroneSpec(num_train=options.num_train,
@@ -166,7 +168,7 @@ def run_benchmark(options: BenchmarkOptions,
     summary = summarize(runs, names, cost, compute)
     train_step_cost = ratios.get('uniform')
     settings = dict(
-        split=options.split,
+        split=options.split, detector=options.detector,
         methods={r['method']: {k: r[k] for k in ('config', 'iters',
                                                    'warmup_iters')}
                  for r in runs if r['seed'] == seeds[0]},
@@ -210,7 +212,7 @@ def run_command_line(args: argparse.Namespace, title: str) -> dict:
     recording ``sys.argv``; a row that does not resolve exits with its
     message, as a usage error does."""
     try:
-        resolve_rows(args.methods, args.method)
+        resolve_rows(args.methods, args.method, args.detector)
     except ValueError as error:
         raise SystemExit(str(error)) from error
     command = ' '.join([osp.basename(sys.argv[0]), *sys.argv[1:]])

@@ -1,6 +1,6 @@
 """The benchmark's rows (one config each) and its reported columns."""
 import os.path as osp
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Dict, Optional, Sequence, Tuple, Union
 
 #: The repository root: the rows' configs live in its ``configs/``.
@@ -31,9 +31,28 @@ class Row:
     matched_from: str = 'uniform'
 
 
-def synthetic_config(name: str) -> str:
-    """The path of the synthetic FCOS config of method ``name``."""
-    return osp.join(CONFIGS, f'fcos_r18-slim_{name}_synthetic-drone.py')
+#: The benchmark's detectors (``--detector``), each a slim proxy of its
+#: own configs (``<detector>_r18-slim_<method>_synthetic-drone.py``).
+DETECTORS = ('fcos', 'faster-rcnn', 'retinanet')
+
+
+def synthetic_config(name: str, detector: str = 'fcos') -> str:
+    """The path of ``detector``'s synthetic config of method ``name``."""
+    return osp.join(CONFIGS,
+                    f'{detector}_r18-slim_{name}_synthetic-drone.py')
+
+
+def detector_row(row: Row, detector: str) -> Row:
+    """``row`` (an FCOS row of :data:`METHODS`) with ``detector``'s config
+    of the same method."""
+    if detector not in DETECTORS:
+        raise ValueError(f'unknown detector {detector!r}: choose from '
+                         f'{list(DETECTORS)}')
+    prefix = osp.join(CONFIGS, 'fcos_r18-slim_')
+    if detector == 'fcos' or not row.config.startswith(prefix):
+        return row
+    return replace(row, config=synthetic_config(
+        row.config[len(prefix):-len('_synthetic-drone.py')], detector))
 
 
 #: The rows, in table order.
@@ -42,6 +61,7 @@ METHODS: Dict[str, Row] = {
     'uniform-matched': Row(synthetic_config('uniform_512x384'),
                            iters='matched'),
     'zoomdet': Row(synthetic_config('zoomdet_512x384')),
+    'zoomdet-paper': Row(synthetic_config('zoomdet-paper_512x384')),
     'random-warp': Row(synthetic_config('random-warp_512x384')),
     'uniform-hires': Row(synthetic_config('uniform_1024x768'), canvas=2.0),
     'saliency': Row(synthetic_config('saliency_512x384')),
@@ -79,15 +99,18 @@ def metric_value(run: dict, key: str, scale: float) -> float:
     return value * scale if value >= 0 else value
 
 
-def resolve_rows(methods: Sequence[str], extra: Sequence[str] = ()
-                 ) -> Dict[str, Row]:
-    """:data:`METHODS` plus the ``NAME=CONFIG`` rows of ``extra``.
+def resolve_rows(methods: Sequence[str], extra: Sequence[str] = (),
+                 detector: str = 'fcos') -> Dict[str, Row]:
+    """:data:`METHODS` with ``detector``'s configs, plus the
+    ``NAME=CONFIG`` rows of ``extra``.
 
     Raises:
-        ValueError: an extra row is not ``NAME=CONFIG`` with an existing
-            file, or a name of ``methods`` is no row.
+        ValueError: an unknown detector, an extra row that is not
+            ``NAME=CONFIG`` with an existing file, a name of ``methods``
+            that is no row, or one that ``detector`` has no config of.
     """
-    rows = dict(METHODS)
+    rows = {name: detector_row(row, detector)
+            for name, row in METHODS.items()}
     for item in extra:
         name, sep, config = item.partition('=')
         if not sep or not osp.isfile(config):
@@ -99,6 +122,12 @@ def resolve_rows(methods: Sequence[str], extra: Sequence[str] = ()
         raise ValueError(f'unknown --methods {unknown}: choose from '
                          f'{list(rows)} or add one with --method '
                          'NAME=CONFIG')
+    missing = [m for m in methods if not osp.isfile(rows[m].config)]
+    if missing:
+        have = [m for m, row in rows.items() if osp.isfile(row.config)]
+        raise ValueError(f'--detector {detector} has no config of '
+                         f'{missing} ({rows[missing[0]].config}): its rows '
+                         f'are {have}')
     return rows
 
 
