@@ -6,27 +6,21 @@ channel the range (max - min) over the same footprint; ``'point'``, bilinear
 at the pixel centres (a plain resize). Normalisation is the preprocessor's
 (``SourceBatchPreprocessor``); these functions return raw pixel values.
 """
-import math
 from typing import List, Optional, Sequence, Tuple
 
 import torch.nn as nn
-import torch.nn.functional as F
 from torch import Tensor
 
 from ...structures import ZoomGrid
+# the filters live in the core, where the data workers' transform
+# (PackZoomDetInputs) reads them too
+from ...structures.footprints import (area_downsample, footprint_range,
+                                      small_shape)
 
 Shape = Tuple[int, int]
 
 #: What the zoom generator's input can be (``offset_input``).
 OFFSET_INPUTS = ('area', 'area_range', 'point')
-
-
-def small_shape(shape: Shape, downsample: float) -> Shape:
-    """``(h, w)`` on the canvas -> on the generator's input, at least 2 x 2
-    (the grid's smallest output)."""
-    h, w = shape
-    return (max(2, math.ceil(h / downsample)),
-            max(2, math.ceil(w / downsample)))
 
 
 def small_shapes(canvas_shapes: Sequence[Shape],
@@ -35,44 +29,12 @@ def small_shapes(canvas_shapes: Sequence[Shape],
     return [small_shape(s, downsample) for s in canvas_shapes]
 
 
-def area_downsample(image: Tensor, size: Shape) -> Tensor:
-    """``(1, C, H, W)`` float -> ``(1, C, *size)``, each output pixel the
-    mean of its footprint (the adaptive pooling's windows). For an integer
-    reduction the footprint's rows are summed first, then its columns
-    (cheaper on CPU than ``avg_pool2d``); of integer pixel values (a cast
-    uint8 image) the same value, both sums being exact."""
-    (hs, ws), (h, w) = image.shape[-2:], size
-    if hs % h or ws % w:
-        return F.adaptive_avg_pool2d(image, size)
-    kh, kw = hs // h, ws // w
-    rows = image.unflatten(2, (h, kh)).sum(dim=3)
-    return rows.unflatten(3, (w, kw)).sum(dim=4).div_(kh * kw)
-
-
-def footprint_range(image: Tensor, size: Shape) -> Tensor:
-    """``(1, C, H, W)`` float or uint8 -> ``(1, C, *size)`` float: per
-    channel, max - min over each output pixel's footprint
-    (``area_downsample``'s windows). For an integer reduction the rows of
-    a footprint are reduced first, a reduction over whole contiguous rows
-    (cheaper on CPU than ``max_pool2d`` or the width first), in uint8 for
-    a uint8 image (exact: max >= min, the difference cannot wrap)."""
-    (hs, ws), (h, w) = image.shape[-2:], size
-    if hs % h or ws % w:
-        image = image if image.is_floating_point() else image.float()
-        return (F.adaptive_max_pool2d(image, size)
-                + F.adaptive_max_pool2d(-image, size))
-    kh, kw = hs // h, ws // w
-    rows = image.unflatten(2, (h, kh))  # a view, even of a padded batch
-    high = rows.amax(dim=3).unflatten(3, (w, kw)).amax(dim=4)
-    low = rows.amin(dim=3).unflatten(3, (w, kw)).amin(dim=4)
-    spread = high.sub_(low)
-    return spread if spread.is_floating_point() else spread.float()
-
-
 def resample_offset_input(inputs: Tensor, src_shapes: Sequence[Shape],
                           small: Sequence[Shape], small_pad: Shape,
                           mode: str,
-                          packed: Optional[Sequence[Tensor]] = None
+                          packed: Optional[Sequence[Tensor]] = None,
+                          given: Optional[Sequence[Optional[
+                              Tuple[Tensor, Optional[Tensor]]]]] = None
                           ) -> Tensor:
     """The raw (un-normalised) generator input of a source batch.
 
@@ -85,6 +47,11 @@ def resample_offset_input(inputs: Tensor, src_shapes: Sequence[Shape],
         packed: per image, the ``(C, h, w)`` uint8 source ``inputs`` was
             cast from, or None: ``'area_range'`` takes the range of it (the
             same values, from a quarter of the bytes).
+        given: per image, ``(mean, range)`` already computed from its
+            frame (``PackZoomDetInputs``, in the data workers): ``(C,
+            *small[i])`` each, raw, ``range`` None unless
+            ``'area_range'``; or None for an image computed here. Not for
+            ``'point'``.
 
     Returns:
         ``(B, C, *small_pad)`` (``(B, 2C, ...)`` for ``'area_range'``: the
@@ -100,6 +67,12 @@ def resample_offset_input(inputs: Tensor, src_shapes: Sequence[Shape],
     out = inputs.new_zeros((inputs.shape[0], channels * (1 + ranged))
                            + tuple(small_pad))
     for i, ((hs, ws), (h, w)) in enumerate(zip(src_shapes, small)):
+        if given is not None and given[i] is not None:
+            mean, spread = given[i]
+            out[i, :channels, :h, :w] = mean
+            if ranged:  # copy_ casts a uint8 range exactly
+                out[i, channels:, :h, :w] = spread
+            continue
         source = inputs[i:i + 1, :, :hs, :ws]
         # a box filter over each pixel's footprint (exact and aligned
         # with the grid's pixel centres for an integer reduction)
