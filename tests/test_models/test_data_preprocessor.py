@@ -429,6 +429,12 @@ def test_area_downsample_is_the_footprint_mean(source, size):
         pixels = (image * 255).round().float()
         assert torch.equal(_area_downsample(pixels, size),
                            F.avg_pool2d(pixels, (ky, kx)))
+    # a uint8 image (PackZoomDetInputs, in the data workers): bitwise the
+    # means of its float cast, on either path
+    pixels = (image * 255).round().to(torch.uint8)
+    got = _area_downsample(pixels, size)
+    assert got.dtype == torch.float32
+    assert torch.equal(got, _area_downsample(pixels.float(), size))
 
 
 @pytest.mark.parametrize('source,size', [((96, 72), (16, 12)),
@@ -517,6 +523,197 @@ def test_area_range_input_from_the_packed_uint8_source(tiny_coco, tmp_path):
     want = pre.make_offset_input(data['inputs'], src, canvas, pad)
     assert got.shape[1] == 6 and got[:, 3:].abs().max() > 0
     assert torch.equal(got, want)
+
+
+def _zoom_batch(pack: str, mode: str = 'area_range',
+                downsample: float = 2.0, flips=(False, True),
+                train: bool = False, tta: bool = False) -> dict:
+    """Two frames of two sizes (a padded batch) through ZoomResize (canvas
+    64 x 48, source up to 256 x 192: 8 x 8 footprints in the first,
+    non-integer ones in the second), a flip each and ``pack``; with
+    ``tta``, mmdet's TestTimeAug of each frame flipped and not."""
+    import numpy as np
+    from mmcv.transforms import TestTimeAug  # noqa: F401  (registers it)
+    from mmengine.dataset import Compose, pseudo_collate
+    from mmdet.structures.bbox import HorizontalBoxes
+    meta_keys = ('img_id', 'img_path', 'ori_shape', 'img_shape',
+                 'scale_factor', 'flip', 'flip_direction',
+                 'zoom_canvas_shape')
+    packing = dict(type=pack, meta_keys=meta_keys)
+    if pack == 'PackZoomDetInputs':
+        packing.update(offset_input=mode, downsample=downsample)
+    resize = dict(type='ZoomResize', scale=(64, 48),
+                  max_source_scale=(256, 192))
+    rng = np.random.default_rng(5)
+    items = []
+    for index, ((h, w), flip) in enumerate(zip([(192, 256), (150, 170)],
+                                               flips)):
+        frame = dict(
+            img=rng.integers(0, 256, (h, w, 3), np.uint8), img_id=index,
+            img_path=f'{index}.jpg', img_shape=(h, w), ori_shape=(h, w),
+            gt_bboxes=HorizontalBoxes(np.array(
+                [[10., 20., 30., 32.], [100., 50., 140., 90.]], np.float32)),
+            gt_bboxes_labels=np.array([0, 2]),
+            gt_ignore_flags=np.array([False, False]))
+        if tta:
+            steps = [resize, dict(type='TestTimeAug', transforms=[
+                [dict(type='RandomFlip', prob=1.0),
+                 dict(type='RandomFlip', prob=0.0)], [packing]])]
+        else:
+            steps = [resize, dict(type='RandomFlip', prob=float(flip)),
+                     packing]
+        items.append(Compose(steps)(frame))
+    return pseudo_collate(items)
+
+
+def _zoom_detector(tiny_coco, tmp_path, mode: str = 'area_range'):
+    cfg = zoomdet_cfg('retinanet', tiny_coco, str(tmp_path),
+                      offset_input=mode, downsample=2.0,
+                      offset_net=dict(type='OffsetNet', base_channels=8,
+                                      in_channels=6 if mode == 'area_range'
+                                      else 3))
+    model = build_detector(cfg)
+    conv = model.data_preprocessor.zoom_generator.offset_net.offset_conv
+    with torch.no_grad():  # a zoom that depends on the input
+        conv.weight.normal_(0.0, 0.05,
+                            generator=torch.Generator().manual_seed(0))
+    zoomdet_mm.attach(model)
+    return model
+
+
+def _record_offset_inputs(pre, monkeypatch) -> list:
+    """The generator inputs ``pre`` makes, recorded as it runs."""
+    made = []
+    original = pre.make_offset_input
+
+    def record(*args, **kwargs):
+        made.append(original(*args, **kwargs).clone())
+        return made[-1]
+
+    monkeypatch.setattr(pre, 'make_offset_input', record)
+    return made
+
+
+def _forbid_main_process_filters(monkeypatch) -> None:
+    """Fail if the preprocessor filters the source itself."""
+    from zoomdet_mm.models.data_preprocessors import offset_input
+
+    def forbidden(*args, **kwargs):
+        raise AssertionError('the main process filtered the source')
+
+    monkeypatch.setattr(offset_input, 'area_downsample', forbidden)
+    monkeypatch.setattr(offset_input, 'footprint_range', forbidden)
+
+
+@pytest.mark.parametrize('mode', ['area', 'area_range'])
+@pytest.mark.parametrize('training', [False, True])
+def test_packed_offset_input_gives_the_same_zoom(mode, training, tiny_coco,
+                                                 tmp_path, monkeypatch):
+    """PackZoomDetInputs (the input computed in the data workers) on a
+    padded batch of two sizes, one flipped: the preprocessor uses it and
+    filters nothing itself, and the generator input, the canvas and the
+    moved GT are bitwise those of PackDetInputs (the input computed in the
+    main process); the field is not left on the samples."""
+    model = _zoom_detector(tiny_coco, tmp_path, mode).train(training)
+    pre = model.data_preprocessor
+    made = _record_offset_inputs(pre, monkeypatch)
+    with torch.no_grad():
+        want = pre(_zoom_batch('PackDetInputs', mode), training)
+        _forbid_main_process_filters(monkeypatch)
+        got = pre(_zoom_batch('PackZoomDetInputs', mode), training)
+    # canvases 48 x 64 and 48 x 54, padded to 64 x 64 (pad_size_divisor)
+    assert want['inputs'].shape[-2:] == (64, 64)
+    assert made[0].shape == (2, 6 if mode == 'area_range' else 3, 32, 32)
+    assert torch.equal(made[1], made[0])
+    assert torch.equal(got['inputs'], want['inputs'])
+    for g, w in zip(got['data_samples'], want['data_samples']):
+        assert 'zoom_offset_input' not in g
+        assert g.img_shape == w.img_shape
+        if training:
+            assert torch.equal(boxes_of(g.gt_instances),
+                               boxes_of(w.gt_instances))
+
+
+def test_packed_offset_input_may_be_missing_for_some_images(
+        tiny_coco, tmp_path, monkeypatch):
+    """A batch where one sample carries the worker's input and the other
+    does not (e.g. datasets with different pipelines): the second is
+    computed in the main process, the batch is the same."""
+    model = _zoom_detector(tiny_coco, tmp_path).eval()
+    pre = model.data_preprocessor
+    made = _record_offset_inputs(pre, monkeypatch)
+    mixed = _zoom_batch('PackZoomDetInputs')
+    del mixed['data_samples'][1].zoom_offset_input
+    with torch.no_grad():
+        want = pre(_zoom_batch('PackDetInputs'), False)
+        got = pre(mixed, False)
+    assert torch.equal(made[1], made[0])
+    assert torch.equal(got['inputs'], want['inputs'])
+
+
+def test_packed_offset_input_under_flip_tta(tiny_coco, tmp_path,
+                                            monkeypatch):
+    """tools/test.py --tta (DetTTAModel, each frame flipped and not, the
+    config's tta_pipeline ending in PackZoomDetInputs): every view uses
+    its own packed input, and the merged predictions are those of the
+    PackDetInputs pipeline."""
+    from mmdet.models.test_time_augs import DetTTAModel
+    from mmengine.config import ConfigDict
+    model = _zoom_detector(tiny_coco, tmp_path).eval()
+    model.bbox_head.test_cfg.score_thr = 0.0  # random weights score low
+    tta = DetTTAModel(module=model, tta_cfg=ConfigDict(
+        nms=dict(type='nms', iou_threshold=0.5), max_per_img=100))
+    zoomdet_mm.attach(tta)
+    made = _record_offset_inputs(model.data_preprocessor, monkeypatch)
+    with torch.no_grad():
+        want = tta.test_step(_zoom_batch('PackDetInputs', tta=True))
+        _forbid_main_process_filters(monkeypatch)
+        got = tta.test_step(_zoom_batch('PackZoomDetInputs', tta=True))
+    assert len(made) == 4  # two views, each run twice
+    assert torch.equal(made[2], made[0]) and torch.equal(made[3], made[1])
+    assert not torch.equal(made[0], made[1])  # flipped, then not
+    assert sum(len(w[0]) for w in predictions(want)) > 0
+    for (wb, ws, wl), (gb, gs, gl) in zip(predictions(want),
+                                          predictions(got)):
+        assert torch.equal(gb, wb) and torch.equal(gs, ws)
+        assert torch.equal(gl, wl)
+
+
+@pytest.mark.parametrize('change,match', [
+    (dict(downsample=4.0), r'downsample=4\.0\).*downsample=2\.0'),
+    (dict(mode='area'), r"offset_input='area'.*offset_input='area_range'"),
+])
+def test_packed_offset_input_of_other_settings_fails(change, match,
+                                                     tiny_coco, tmp_path):
+    """An input packed for another downsample or offset_input names both
+    settings and the fix."""
+    model = _zoom_detector(tiny_coco, tmp_path)  # the hook's detector
+    pre = model.data_preprocessor
+    with pytest.raises(ValueError, match=match) as error:
+        pre(_zoom_batch('PackZoomDetInputs', **change), False)
+    assert 'PackZoomDetInputs of every pipeline' in str(error.value)
+
+
+def test_packed_offset_input_of_another_canvas_fails(tiny_coco, tmp_path):
+    """An input packed for another canvas (the canvas changed after the
+    packing) fails, naming the shapes and the packing rule."""
+    model = _zoom_detector(tiny_coco, tmp_path)  # the hook's detector
+    pre = model.data_preprocessor
+    batch = _zoom_batch('PackZoomDetInputs')
+    batch['data_samples'][1].set_metainfo(dict(zoom_canvas_shape=(40, 64)))
+    with pytest.raises(ValueError, match=r"sample 1's zoom_offset_input "
+                       r'has shapes \[\(3, 24, 27\), \(3, 24, 27\)\].*'
+                       r'needs \(3, 20, 32\).*zoom_canvas_shape'):
+        pre(batch, False)
+
+
+def test_packed_offset_input_for_point_sampling_fails(tiny_coco, tmp_path):
+    cfg = zoomdet_cfg('retinanet', tiny_coco, str(tmp_path),
+                      offset_input='point', downsample=2.0)
+    model = build_detector(cfg)
+    zoomdet_mm.attach(model)
+    with pytest.raises(ValueError, match="offset_input='point'"):
+        model.data_preprocessor(_zoom_batch('PackZoomDetInputs'), False)
 
 
 def test_area_range_needs_a_six_channel_network():

@@ -1,11 +1,18 @@
-"""ZoomResize: keep a high-resolution source for the zoom to sample from."""
-from typing import Optional, Tuple
+"""ZoomResize: keep a high-resolution source for the zoom to sample from;
+PackZoomDetInputs: pack it with the zoom generator's input, computed in the
+data workers."""
+from typing import Optional, Sequence, Tuple
 
 import cv2
 import mmcv
 import numpy as np
-from mmdet.datasets.transforms import Resize
+import torch
+from mmdet.datasets.transforms import PackDetInputs, Resize
 from mmdet.registry import TRANSFORMS
+from mmengine.structures import PixelData
+
+from ..structures.footprints import (area_downsample, footprint_range,
+                                     small_shape)
 
 Size = Tuple[int, int]
 
@@ -97,3 +104,86 @@ def channel_planar(image: np.ndarray) -> np.ndarray:
     else:
         planes[...] = image.transpose(2, 0, 1)
     return planes.transpose(1, 2, 0)
+
+
+#: The offset inputs a data worker can compute (``'point'``, a bilinear
+#: resize, is sampled from the padded batch by the preprocessor).
+WORKER_OFFSET_INPUTS = ('area', 'area_range')
+
+
+@TRANSFORMS.register_module()
+class PackZoomDetInputs(PackDetInputs):
+    """``PackDetInputs``, plus the zoom generator's input of the packed
+    image, computed here in the data workers from the uint8 frame.
+
+    ``ZoomDetDataPreprocessor`` otherwise makes this input in the main
+    process from the float batch, each pixel of the generator's input
+    summarising a footprint of up to ``(source / canvas * downsample)^2``
+    source pixels; here the small result alone crosses to it. The values
+    are bitwise the preprocessor's (the same filters,
+    ``zoomdet_mm.structures.footprints``; sums of uint8 values in float32
+    are exact). Being the packing step it is last in the pipeline, so the
+    input describes the image as packed: after every resize and flip.
+
+    Each data sample gets ``zoom_offset_input``, a ``PixelData`` with
+    ``mean`` (``(C, h, w)`` float32, raw pixel values) and for
+    ``'area_range'`` ``range`` (``(C, h, w)``, per channel max - min over
+    the footprint; uint8 for a uint8 image), ``(h, w) =
+    small_shape(canvas, downsample)``, and its ``offset_input`` /
+    ``downsample`` as metainfo, which the preprocessor checks against its
+    own. The canvas is the packed ``zoom_canvas_shape``, else
+    ``img_shape`` (the preprocessor's rule); the footprint covers the
+    valid ``img_shape`` of the image, in its channel order (the
+    preprocessor converts and normalises it).
+
+    Args:
+        offset_input: ``'area'`` or ``'area_range'``, as the model's
+            ``ZoomDetDataPreprocessor(offset_input=...)``.
+        downsample: as the model's ``ZoomDetDataPreprocessor(downsample=
+            ...)``.
+        meta_keys: as ``PackDetInputs``'s; must keep ``'img_shape'``.
+    """
+
+    def __init__(self, offset_input: str = 'area', downsample: float = 2.0,
+                 meta_keys: Sequence[str] = (
+                     'img_id', 'img_path', 'ori_shape', 'img_shape',
+                     'scale_factor', 'flip', 'flip_direction')) -> None:
+        super().__init__(meta_keys=meta_keys)
+        if offset_input not in WORKER_OFFSET_INPUTS:
+            raise ValueError(
+                f'PackZoomDetInputs computes offset_input '
+                f'{WORKER_OFFSET_INPUTS}, not {offset_input!r}: '
+                "ZoomDetDataPreprocessor samples 'point' from the batch "
+                "itself (pack with PackDetInputs)")
+        if downsample < 1:
+            raise ValueError(f'PackZoomDetInputs downsample must be >= 1, '
+                             f'got {downsample}')
+        if 'img_shape' not in meta_keys:
+            raise ValueError("PackZoomDetInputs needs 'img_shape' in its "
+                             'meta_keys (the valid image it filters)')
+        self.offset_input = offset_input
+        self.downsample = float(downsample)
+
+    def transform(self, results: dict) -> dict:
+        packed = super().transform(results)
+        image, sample = packed['inputs'], packed['data_samples']
+        hs, ws = sample.img_shape[:2]
+        canvas = sample.metainfo.get('zoom_canvas_shape', (hs, ws))
+        size = small_shape(tuple(canvas[:2]), self.downsample)
+        source = image[None, :, :hs, :ws]
+        fields = dict(mean=area_downsample(source, size)[0])
+        if self.offset_input == 'area_range':
+            spread = footprint_range(source, size)[0]
+            # a range of uint8 values is one: a quarter of the bytes to
+            # cross to the main process, cast back exactly there
+            fields['range'] = (spread.to(torch.uint8)
+                               if image.dtype == torch.uint8 else spread)
+        sample.zoom_offset_input = PixelData(
+            metainfo=dict(offset_input=self.offset_input,
+                          downsample=self.downsample), **fields)
+        return packed
+
+    def __repr__(self) -> str:
+        return (f'{self.__class__.__name__}(offset_input='
+                f'{self.offset_input!r}, downsample={self.downsample}, '
+                f'meta_keys={self.meta_keys})')

@@ -16,6 +16,7 @@ import torch
 import torch.nn as nn
 from mmdet.registry import MODELS
 from mmdet.structures import DetDataSample
+from mmengine.structures import PixelData
 from torch import Tensor
 
 from ...structures import ZoomGrid
@@ -57,6 +58,27 @@ _NONDETERMINISTIC = (
     'detection loss then does not reach the offsets through the warp), or '
     'randomness=dict(deterministic=False), or '
     'torch.use_deterministic_algorithms(True, warn_only=True).')
+
+#: The data field ``PackZoomDetInputs`` (zoomdet_mm.datasets) packs the
+#: zoom generator's input in.
+OFFSET_INPUT_FIELD = 'zoom_offset_input'
+
+_PACKED_SETTINGS = (
+    "sample {i}'s zoom_offset_input was packed by PackZoomDetInputs("
+    'offset_input={mode!r}, downsample={downsample}), but the model\'s '
+    'ZoomDetDataPreprocessor has offset_input={own_mode!r}, downsample='
+    '{own}: give the PackZoomDetInputs of every pipeline (train, val, test, '
+    'tta_pipeline) the preprocessor\'s two values, or pack with '
+    'PackDetInputs to compute the input in the preprocessor')
+
+_PACKED_SHAPE = (
+    "sample {i}'s zoom_offset_input has shapes {shapes}, but its canvas "
+    '{canvas} downsampled by {downsample} needs {expected} (a mean and, '
+    "for 'area_range', a range): PackZoomDetInputs reads the canvas off "
+    "the packed 'zoom_canvas_shape' (else 'img_shape'); keep "
+    "'zoom_canvas_shape' in its meta_keys, and change no image or meta "
+    'key between it and the model (e.g. no collate or batch transform '
+    'that resizes)')
 
 #: Added to the global seed for the zoom modules' own random stream, so that
 #: building them leaves the detector's initialisation untouched.
@@ -372,7 +394,8 @@ class ZoomDetDataPreprocessor(SourceBatchPreprocessor):
 
     def make_offset_input(self, inputs: Tensor, src_shapes: Sequence[Shape],
                           canvas_shapes: Sequence[Shape], canvas_pad: Shape,
-                          packed: Optional[Sequence[Tensor]] = None
+                          packed: Optional[Sequence[Tensor]] = None,
+                          given: Optional[Sequence[Optional[PixelData]]] = None
                           ) -> Tensor:
         """The uniform canvas downsampled by ``downsample``, normalised:
         what the zoom generator sees, filtered as ``offset_input`` says;
@@ -386,6 +409,12 @@ class ZoomDetDataPreprocessor(SourceBatchPreprocessor):
             packed: per image, the ``(C, h, w)`` uint8 source ``inputs``
                 was cast from, or None: ``'area_range'`` takes the range of
                 it (the same values, from a quarter of the bytes).
+            given: per image, its ``zoom_offset_input`` as
+                ``PackZoomDetInputs`` computed it in the data workers
+                (``take_packed_offset_inputs``), or None where it is
+                computed here from ``inputs``; checked against this
+                preprocessor's ``offset_input``, ``downsample`` and the
+                image's canvas.
 
         Returns:
             ``(B, C, h, w)`` (``2C`` channels for ``'area_range'``: the
@@ -396,9 +425,61 @@ class ZoomDetDataPreprocessor(SourceBatchPreprocessor):
         raw = resample_offset_input(
             inputs, src_shapes, small,
             small_shape(canvas_pad, self.downsample), self.offset_input,
-            packed)
+            packed, self._checked_offset_inputs(given, small, canvas_shapes,
+                                                inputs.shape[1]))
         return self.normalize_offset_input(
             raw, small, ranged=self.offset_input == 'area_range')
+
+    @staticmethod
+    def take_packed_offset_inputs(samples: Sequence[DetDataSample]
+                                  ) -> Optional[List[Optional[PixelData]]]:
+        """Each sample's ``zoom_offset_input`` (``PackZoomDetInputs``),
+        removed from it (predictions need not carry it to the evaluator),
+        None for a sample without one; None where no sample has one."""
+        given = [s.get(OFFSET_INPUT_FIELD) for s in samples]
+        for sample, field in zip(samples, given):
+            if field is not None:
+                delattr(sample, OFFSET_INPUT_FIELD)
+        return given if any(g is not None for g in given) else None
+
+    def _checked_offset_inputs(
+            self, given: Optional[Sequence[Optional[PixelData]]],
+            small: Sequence[Shape], canvas_shapes: Sequence[Shape],
+            channels: int
+    ) -> Optional[List[Optional[Tuple[Tensor, Optional[Tensor]]]]]:
+        """``given`` as ``resample_offset_input`` takes it, each checked.
+
+        Raises:
+            ValueError: naming the fix, where an input was packed for
+                another ``offset_input`` or ``downsample`` (or for
+                ``'point'``, which the workers do not compute), or does
+                not have the shape of its image's canvas downsampled.
+        """
+        if given is None:
+            return None
+        ranged = self.offset_input == 'area_range'
+        out: List[Optional[Tuple[Tensor, Optional[Tensor]]]] = []
+        for i, field in enumerate(given):
+            if field is None:
+                out.append(None)
+                continue
+            mode = field.metainfo.get('offset_input')
+            downsample = field.metainfo.get('downsample')
+            if (mode, downsample) != (self.offset_input, self.downsample):
+                raise ValueError(_PACKED_SETTINGS.format(
+                    i=i, mode=mode, downsample=downsample,
+                    own_mode=self.offset_input, own=self.downsample))
+            expected = (channels,) + tuple(small[i])
+            spread = field.get('range') if ranged else None
+            shapes = [tuple(field.mean.shape)] + (
+                [] if spread is None else [tuple(spread.shape)])
+            if (ranged and spread is None) or any(
+                    shape != expected for shape in shapes):
+                raise ValueError(_PACKED_SHAPE.format(
+                    i=i, shapes=shapes, canvas=tuple(canvas_shapes[i]),
+                    downsample=self.downsample, expected=expected))
+            out.append((field.mean, spread))
+        return out
 
     def zoom(self, inputs: Tensor, samples: List[DetDataSample],
              training: bool, packed: Optional[Sequence[Tensor]] = None
@@ -419,6 +500,7 @@ class ZoomDetDataPreprocessor(SourceBatchPreprocessor):
         Returns:
             ``(B, C, H_canvas_pad, W_canvas_pad)`` canvas batch.
         """
+        given = self.take_packed_offset_inputs(samples)
         if training:
             fill_missing_gt(samples, inputs.device)
         src_shapes = [tuple(s.img_shape) for s in samples]
@@ -436,7 +518,7 @@ class ZoomDetDataPreprocessor(SourceBatchPreprocessor):
             return self.normalize(self._uniform_canvas(inputs, layout),
                                   canvas_shapes)
         small = self.make_offset_input(inputs, src_shapes, canvas_shapes,
-                                       canvas_pad, packed)
+                                       canvas_pad, packed, given)
         grid = self.zoom_generator(small, layout, samples, training)
         canvas = self.normalize((grid if self.detection_grad else
                                  grid.detach()).warp(
