@@ -77,8 +77,9 @@ class OneImageDataset:
 def test_every_config_is_covered():
     # UAV: 3 datasets x (2 detectors x (uniform, ZoomDet, ZoomDet-hires,
     # ZoomDet-rb, 3 other generators) + YOLOv8-s uniform / ZoomDet); COCO
-    # (1x and the paper's 24e RetinaNet); synthetic; Argoverse-HD; DIOR
-    assert len(CONFIGS) == 3 * (2 * 7 + 2) + (5 + 2) + 11 + 3 + 4
+    # (1x and the paper's 24e RetinaNet); synthetic (with ZoomDet's twin
+    # packing the offset input in the workers); Argoverse-HD; DIOR
+    assert len(CONFIGS) == 3 * (2 * 7 + 2) + (5 + 2) + 12 + 3 + 4
 
 
 @pytest.mark.parametrize('split', ['train', 'test'])
@@ -91,7 +92,7 @@ def test_pipeline_packs_every_meta_key_it_lists(path, split, image_file):
     init_default_scope(cfg.get('default_scope', 'mmdet'))
     pipeline = Compose(cfg[f'{split}_dataloader'].dataset.pipeline)
     pack = pipeline.transforms[-1]
-    assert type(pack).__name__ == 'PackDetInputs'
+    assert type(pack).__name__ in ('PackDetInputs', 'PackZoomDetInputs')
 
     torch.manual_seed(0)
     np.random.seed(0)

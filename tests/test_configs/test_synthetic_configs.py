@@ -209,3 +209,51 @@ def test_zoomdet_rb_row_moves_the_zoom_to_the_backbone():
                 'optim_wrapper', 'param_scheduler', 'test_evaluator',
                 'train_cfg', 'randomness'):
         assert zoomdet[key] == rb[key], key
+
+
+def test_worker_input_config_is_zoomdet_packing_the_offset_input():
+    """The worker-input twin differs from ZoomDet's config in its packing
+    steps alone (train, val, test, tta): PackZoomDetInputs with the
+    preprocessor's offset_input and downsample and the same meta keys."""
+    zoomdet = load(ZOOMDET)
+    twin = load('fcos_r18-slim_zoomdet-worker-input_512x384_'
+                'synthetic-drone.py')
+    pre = zoomdet['model']['data_preprocessor']
+
+    def packs(pipeline):
+        """The pipeline's packing steps, replaced by their type."""
+        steps, found = [], []
+        for step in pipeline:
+            if step['type'] == 'TestTimeAug':
+                inner = [packs(views) for views in step['transforms']]
+                steps.append([s for s, _ in inner])
+                found += [p for _, ps in inner for p in ps]
+            elif step['type'].startswith('Pack'):
+                steps.append('pack')
+                found.append(step)
+            else:
+                steps.append(step)
+        return steps, found
+
+    pipelines = [(zoomdet[f'{s}_dataloader']['dataset']['pipeline'],
+                  twin[f'{s}_dataloader']['dataset']['pipeline'])
+                 for s in ('train', 'val', 'test')]
+    pipelines.append((zoomdet['tta_pipeline'], twin['tta_pipeline']))
+    for theirs, ours in pipelines:
+        (steps_z, packs_z), (steps_t, packs_t) = packs(theirs), packs(ours)
+        assert steps_z == steps_t and len(packs_z) == len(packs_t) == 1
+        assert packs_z[0]['type'] == 'PackDetInputs'
+        assert packs_t[0] == dict(
+            type='PackZoomDetInputs', offset_input=pre['offset_input'],
+            downsample=pre['downsample'], meta_keys=packs_z[0]['meta_keys'])
+    skip = ('train_dataloader', 'val_dataloader', 'test_dataloader',
+            'tta_pipeline', 'zoom_test_pipeline', 'zoom_meta_keys',
+            'zoom_pack', 'zoom_test_pack')
+    assert {k: v for k, v in zoomdet.items() if k not in skip} == {
+        k: v for k, v in twin.items() if k not in skip}
+    for split in ('train', 'val', 'test'):
+        loader_z = dict(zoomdet[f'{split}_dataloader'])
+        loader_t = dict(twin[f'{split}_dataloader'])
+        loader_z['dataset'] = dict(loader_z['dataset'], pipeline=None)
+        loader_t['dataset'] = dict(loader_t['dataset'], pipeline=None)
+        assert loader_z == loader_t
