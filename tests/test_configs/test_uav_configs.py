@@ -342,3 +342,43 @@ def test_zoomdet_preprocessor_builds_offline(monkeypatch):
         'torchvision://resnet18'
     assert (module.zoom_loss.preset, module.zoom_loss.alpha,
             module.zoom_loss.loss_weight) == ('authors', 8.0, 0.1)
+
+
+#: The zoom settings that may differ between the proxy and the UAV configs
+#: because the scale differs (the canvas, the generator's input size, the
+#: size range of "small" boxes) or because the proxy runs offline (the
+#: OffsetNet's width and ImageNet trunk).
+SCALE_DEPENDENT = ('downsample', 'size_range', 'offset_net width and init')
+#: Which synthetic base variable carries the settings a UAV base claims.
+CLAIMED_BY_UAV = {'configs/uav/_base_/zoomdet.py': 'zoomdet_paper_preprocessor'}
+
+
+def zoom_settings(pre: dict) -> dict:
+    """The settings of a built ZoomDetDataPreprocessor that the proxy
+    measured (field, detection gradient, offset input, GT transform, loss
+    shape), with every default resolved; not the scale-dependent ones."""
+    register_all_modules()
+    module = MODELS.build(without_pretrained(pre))
+    loss = module.zoom_loss
+    return dict(field=module.zoom_generator.field,
+                in_channels=module.zoom_generator.offset_net.in_channels,
+                detection_grad=module.detection_grad,
+                offset_input=module.offset_input,
+                box_transform=module.box_transform,
+                zoom_on=module.zoom_on, box_space=module.box_space,
+                loss=(loss.alpha, loss.beta, loss.eps, loss.loss_weight,
+                      loss.reduction))
+
+
+@pytest.mark.parametrize('uav_base', sorted(CLAIMED_BY_UAV))
+def test_uav_zoom_is_the_one_the_proxy_measured(uav_base):
+    """The proxy's row and the UAV base that ships its settings cannot
+    drift apart unnoticed: equal but for :data:`SCALE_DEPENDENT`."""
+    proxy = load('configs/synthetic/_base_/zoomdet.py')[
+        CLAIMED_BY_UAV[uav_base]]
+    uav = load(uav_base).zoomdet_preprocessor
+    assert zoom_settings(proxy) == zoom_settings(uav)
+    # and every UAV ZoomDet config puts that base's preprocessor in place
+    for path in PAPER_ZOOM_CONFIGS:
+        pre = load(path).model.data_preprocessor
+        assert zoom_settings(pre) == zoom_settings(uav), path

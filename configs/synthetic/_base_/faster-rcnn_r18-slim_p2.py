@@ -10,6 +10,9 @@
 #   mapping: below 112 px is level 0), where 1-6 px objects still exist.
 # - a 128-wide box head and 256 sampled RoIs (mmdet: 1024, 512) keep the
 #   second stage cheap on a CPU; 500 detections (DenseCocoMetric's budget).
+# - training proposals: 1000 per level before NMS, 500 after (mmdet: 2000,
+#   1000): NMS took 30 % of a CPU training step at mmdet's numbers, for
+#   frames of about 23 objects.
 model = dict(
     type='FasterRCNN',
     data_preprocessor=dict(
@@ -85,8 +88,8 @@ model = dict(
             pos_weight=-1,
             debug=False),
         rpn_proposal=dict(
-            nms_pre=2000,
-            max_per_img=1000,
+            nms_pre=1000,
+            max_per_img=500,
             nms=dict(type='nms', iou_threshold=0.7),
             min_bbox_size=0),
         rcnn=dict(
