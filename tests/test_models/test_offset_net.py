@@ -298,3 +298,28 @@ def test_pretrained_given_twice_is_an_error(tmp_path):
     with pytest.raises(ValueError, match='checkpoint'):
         build(init_cfg=dict(type='Pretrained', checkpoint='a.pth',
                             prefix='backbone.'))
+
+
+def test_a_wider_stem_takes_the_rgb_filters_and_zeros(tmp_path):
+    """offset_input='area_range' (6 channels: means, then ranges) from an
+    ImageNet checkpoint: the means' filters are the checkpoint's, the
+    ranges' start at zero, so the network starts as the pretrained one on
+    the means."""
+    state = torchvision_resnet18_state()
+    net = build(in_channels=6, pretrained=save(state, tmp_path))
+    net.init_weights()
+    stem = net.backbone.conv1.weight
+    assert torch.equal(stem[:, :3], state['conv1.weight'])
+    assert torch.equal(stem[:, 3:], torch.zeros_like(stem[:, 3:]))
+    assert_trunk_is(net, dict(state, **{'conv1.weight': stem}))
+    rgb = build(pretrained=save(state, tmp_path))
+    rgb.init_weights()
+    means, ranges = torch.rand(1, 3, 32, 48), torch.rand(1, 3, 32, 48)
+    assert torch.allclose(net.backbone.conv1(torch.cat([means, ranges], 1)),
+                          rgb.backbone.conv1(means), atol=1e-6)
+
+
+def test_a_narrower_stem_than_the_checkpoint_is_an_error(tmp_path):
+    with pytest.raises(ValueError, match='conv1.weight: checkpoint'):
+        build(in_channels=1, pretrained=save(
+            torchvision_resnet18_state(), tmp_path)).init_weights()

@@ -62,7 +62,10 @@ class OffsetNet(BaseModule):
             code), a local file or a URL, read by ``init_weights`` (through
             mmengine's ``CheckpointLoader``), never at build. Its keys are
             mapped onto the trunk by ``trunk_key_map``; a missing trunk key,
-            an unknown checkpoint key or a shape mismatch is an error.
+            an unknown checkpoint key or a shape mismatch is an error,
+            except a stem of more input channels than the checkpoint's
+            (``in_channels=6`` for ``offset_input='area_range'``), whose
+            extra channels start at zero (``widen_stem``).
         init_cfg: mmengine initialisation config of the whole module.
             ``dict(type='Pretrained', checkpoint=...)``, as mmdet backbones
             take it, means ``pretrained=checkpoint``.
@@ -195,6 +198,9 @@ class OffsetNet(BaseModule):
                 f'stem + 2 stages). Trunk keys it lacks ({len(missing)}): '
                 f'{_head(missing)}; checkpoint keys with no place in the '
                 f'trunk ({len(unexpected)}): {_head(unexpected)}')
+        state = dict(state)
+        state[key_map['conv1.weight']] = widen_stem(
+            state[key_map['conv1.weight']], trunk['conv1.weight'].shape[1])
         wrong = [f'{k}: checkpoint {tuple(state[src].shape)}, trunk '
                  f'{tuple(trunk[k].shape)}' for k, src in key_map.items()
                  if src in state and state[src].shape != trunk[k].shape]
@@ -226,6 +232,24 @@ class OffsetNet(BaseModule):
         if self.smoothing > 0:
             offsets = gaussian_blur(offsets, self.smoothing)
         return offsets.contiguous()
+
+
+def widen_stem(weight: Tensor, in_channels: int) -> Tensor:
+    """A checkpoint's stem filters ``(O, C, k, k)`` for a stem of
+    ``in_channels >= C`` inputs: its own on the first ``C`` channels, zeros
+    on the rest (a ``C``-channel stem is returned as it is).
+
+    ``offset_input='area_range'`` gives the network the footprint means,
+    then their ranges: the widened stem starts as the ImageNet network on
+    the means, and learns from zero how to read the ranges.
+    """
+    given = weight.shape[1]
+    if in_channels <= given:
+        return weight
+    wide = weight.new_zeros((weight.shape[0], in_channels)
+                            + tuple(weight.shape[2:]))
+    wide[:, :given] = weight
+    return wide
 
 
 def _head(items: Sequence[str], n: int = 8) -> str:
