@@ -1,8 +1,9 @@
 # RetinaNet R50-FPN with ZoomDet on Argoverse-HD: the uniform config plus
-# the zoom of ../uav/_base_/zoomdet.py (OffsetNet from ImageNet ResNet-18
-# weights; the 'authors' zoom loss preset, the code behind the paper's
-# tables), with zoom ratios (ZR_s/m/l) beside COCO AP; the paper's Table 4,
-# row "Argo / ZoomDet" (26.4 AP).
+# the zoom of ../uav/_base_/zoomdet.py (zoomdet_preprocessor: the settings
+# that train on the synthetic proxy, docs/detectors.md; OffsetNet from
+# ImageNet ResNet-18 weights), with zoom ratios (ZR_s/m/l) beside COCO AP.
+# The paper's Table 4 row "Argo / ZoomDet" (26.4 AP) ran the paper's own
+# settings: model = dict(data_preprocessor=_base_.zoomdet_paper_preprocessor).
 _base_ = ['./retinanet_r50_fpn_uniform_4xb2-12e_argoverse-hd.py',
           '../uav/_base_/zoomdet.py']
 model = dict(data_preprocessor=_base_.zoomdet_preprocessor)

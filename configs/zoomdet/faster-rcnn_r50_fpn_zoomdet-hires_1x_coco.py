@@ -2,7 +2,7 @@
 # 1600 x 2666 (ZoomResize), so magnified regions show real detail, as in the
 # authors' code. The uniform twin is faster-rcnn_r50_fpn_uniform_1x_coco.py
 # (a plain resize to the same canvas: same detector input size). OffsetNet
-# and zoom loss (preset 'authors') as faster-rcnn_r50_fpn_zoomdet_1x_coco.py.
+# and zoom loss as faster-rcnn_r50_fpn_zoomdet_1x_coco.py.
 _base_ = './faster-rcnn_r50_fpn_zoomdet_1x_coco.py'
 
 # Each split packs the keys its own transforms set: RandomFlip (training

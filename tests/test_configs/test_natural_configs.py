@@ -33,10 +33,9 @@ DATASET = {
 COCO_RETINANET = ('https://download.openmmlab.com/mmdetection/v2.0/'
                   'retinanet/retinanet_r50_fpn_1x_coco/'
                   'retinanet_r50_fpn_1x_coco_20200130-c2398f9e.pth')
-ZOOM = dict(type='ZoomDetDataPreprocessor',
-            offset_net=dict(type='OffsetNet', init_cfg=dict(
-                type='Pretrained', checkpoint='torchvision://resnet18')),
-            zoom_loss=dict(type='ZoomLoss', preset='authors'))
+#: the zoom every ZoomDet config here takes from ../uav/_base_/zoomdet.py
+ZOOM = Config.fromfile(osp.join(REPO, 'configs/uav/_base_/zoomdet.py')
+                       ).zoomdet_preprocessor.to_dict()
 
 
 @functools.lru_cache(maxsize=None)

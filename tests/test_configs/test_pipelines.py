@@ -75,13 +75,14 @@ class OneImageDataset:
 
 
 def test_every_config_is_covered():
-    # UAV: 3 datasets x (2 detectors x (uniform, ZoomDet, ZoomDet-hires,
-    # ZoomDet-rb, 3 other generators) + YOLOv8-s uniform / ZoomDet); COCO
+    # UAV: 3 datasets x (2 detectors x (uniform, ZoomDet, ZoomDet-paper,
+    # ZoomDet-hires, ZoomDet-rb, 3 other generators) + YOLOv8-s uniform /
+    # ZoomDet); COCO
     # (1x and the paper's 24e RetinaNet); synthetic (FCOS's 12 with
     # ZoomDet's twin packing the offset input in the workers, Faster
     # R-CNN's and RetinaNet's uniform / ZoomDet / ZoomDet-paper);
     # Argoverse-HD; DIOR
-    assert len(CONFIGS) == 3 * (2 * 7 + 2) + (5 + 2) + 13 + 2 * 3 + 3 + 4
+    assert len(CONFIGS) == 3 * (2 * 8 + 2) + (5 + 2) + 13 + 2 * 3 + 3 + 4
 
 
 @pytest.mark.parametrize('split', ['train', 'test'])

@@ -38,8 +38,8 @@ DATASET_OF_FOLDER = {
 }
 UAV_DATASETS = ('visdrone', 'uavdt', 'seadronessee')
 DETECTORS = ('faster-rcnn_r50_fpn', 'retinanet_r50_fpn')
-VARIANTS = ('uniform', 'zoomdet', 'zoomdet-hires', 'zoomdet-rb', 'saliency',
-            'fovea', 'lzu')
+VARIANTS = ('uniform', 'zoomdet', 'zoomdet-paper', 'zoomdet-hires',
+            'zoomdet-rb', 'saliency', 'fovea', 'lzu')
 UAV_CONFIGS = [
     f'configs/uav/{dataset}/{detector}_{variant}_4xb2-24e_{dataset}.py'
     for dataset in UAV_DATASETS for detector in DETECTORS
@@ -234,19 +234,20 @@ GENERATOR_CONFIGS = [c for c in ZOOM_CONFIGS
 
 
 def test_every_real_data_zoom_config_is_listed():
-    # UAV 3 x 2 x 2, COCO 3 + the 24e RetinaNet, Argoverse-HD 2, DIOR 2
-    assert len(PAPER_ZOOM_CONFIGS) == 12 + 4 + 2 + 2
+    # UAV 3 x 2 x (zoomdet, zoomdet-paper, zoomdet-hires), COCO 3 + the 24e
+    # RetinaNet, Argoverse-HD 2, DIOR 2
+    assert len(PAPER_ZOOM_CONFIGS) == 18 + 4 + 2 + 2
     assert len(GENERATOR_CONFIGS) == 3 * 2 * 3  # UAV x detector x generator
     assert len(RB_CONFIGS) == 3 * 2  # UAV x detector
 
 
 @pytest.mark.parametrize('path', RB_CONFIGS)
 def test_zoomdet_rb_config_is_its_twin_with_the_zoom_on_the_backbone(path):
-    """ZoomDet-rb: ZoomDet's twin without OffsetNet: the same zoom loss
-    and evaluation, the same detector with its backbone wrapped, the
+    """ZoomDet-rb: the paper's ZoomDet (the _zoomdet-paper_ config) without
+    OffsetNet: the same zoom loss and evaluation, the same detector with its backbone wrapped, the
     offsets read off C3 (ResNet-50: 512 channels); 9,218 extra parameters
     over the uniform detector."""
-    twin = load(path.replace('_zoomdet-rb_', '_zoomdet_'))
+    twin = load(path.replace('_zoomdet-rb_', '_zoomdet-paper_'))
     uniform = load(path.replace('_zoomdet-rb_', '_uniform_'))
     cfg = load(path)
     pre, pre_twin = cfg.model.data_preprocessor, twin.model.data_preprocessor
@@ -271,12 +272,13 @@ def test_zoomdet_rb_config_is_its_twin_with_the_zoom_on_the_backbone(path):
 
 @pytest.mark.parametrize('path', GENERATOR_CONFIGS)
 def test_generator_config_matches_its_zoomdet_twin(path):
-    """A generator's config is its ZoomDet twin with the zoom generator
-    swapped (and, for LZU, the backbone wrapped): same loss preset, same
+    """A generator's config is the paper's ZoomDet (its _zoomdet-paper_
+    twin: the comparison rows run the paper's settings) with the zoom
+    generator swapped (and, for LZU, the backbone wrapped): same loss preset, same
     ImageNet trunk for the learned saliency, same detector."""
     name = osp.basename(path)
     kind = next(k for k in ('saliency', 'fovea', 'lzu') if f'_{k}_' in name)
-    twin = load(path.replace(f'_{kind}_', '_zoomdet_'))
+    twin = load(path.replace(f'_{kind}_', '_zoomdet-paper_'))
     cfg = load(path)
     pre, pre_twin = cfg.model.data_preprocessor, twin.model.data_preprocessor
     assert pre.zoom_loss == pre_twin.zoom_loss
@@ -304,14 +306,17 @@ def test_generator_config_matches_its_zoomdet_twin(path):
 
 
 @pytest.mark.parametrize('path', PAPER_ZOOM_CONFIGS)
-def test_zoomdet_config_names_its_zoom_loss_preset_and_trunk_weights(path):
+def test_zoomdet_config_names_its_zoom_loss_and_trunk_weights(path):
     pre = load(path).model.data_preprocessor
-    # the released code's loss, stated, not ZoomLoss()'s defaults
-    assert pre.zoom_loss.to_dict() == {'type': 'ZoomLoss',
-                                       'preset': 'authors'}
+    # the loss is stated, not ZoomLoss()'s defaults: the proxy's, or for the
+    # paper's twins the released code's
+    assert pre.zoom_loss.to_dict() == ({
+        'type': 'ZoomLoss', 'preset': 'authors'} if '_zoomdet-paper_' in path
+        else dict(type='ZoomLoss', alpha=2.0, beta=1.0, eps=1e-2,
+                  loss_weight=1.0, reduction='mean', size_range=(0, 32)))
     # OffsetNet's trunk from ImageNet, as the detector's backbone
-    assert pre.offset_net.to_dict() == {'type': 'OffsetNet', 'init_cfg': {
-        'type': 'Pretrained', 'checkpoint': 'torchvision://resnet18'}}
+    assert pre.offset_net.init_cfg.to_dict() == {
+        'type': 'Pretrained', 'checkpoint': 'torchvision://resnet18'}
 
 
 def test_synthetic_zoom_loss_is_spelled_out():
@@ -340,8 +345,8 @@ def test_zoomdet_preprocessor_builds_offline(monkeypatch):
     module = MODELS.build(pre)
     assert module.zoom_generator.offset_net.pretrained == \
         'torchvision://resnet18'
-    assert (module.zoom_loss.preset, module.zoom_loss.alpha,
-            module.zoom_loss.loss_weight) == ('authors', 8.0, 0.1)
+    assert (module.zoom_generator.field, module.zoom_loss.alpha,
+            module.zoom_loss.beta) == ('separable', 2.0, 1.0)
 
 
 #: The zoom settings that may differ between the proxy and the UAV configs
@@ -349,8 +354,9 @@ def test_zoomdet_preprocessor_builds_offline(monkeypatch):
 #: size range of "small" boxes) or because the proxy runs offline (the
 #: OffsetNet's width and ImageNet trunk).
 SCALE_DEPENDENT = ('downsample', 'size_range', 'offset_net width and init')
-#: Which synthetic base variable carries the settings a UAV base claims.
-CLAIMED_BY_UAV = {'configs/uav/_base_/zoomdet.py': 'zoomdet_paper_preprocessor'}
+#: The zoom settings the UAV base ships, each the same-named variable of
+#: the synthetic proxy's base that measured it.
+CLAIMED = ('zoomdet_preprocessor', 'zoomdet_paper_preprocessor')
 
 
 def zoom_settings(pre: dict) -> dict:
@@ -370,15 +376,17 @@ def zoom_settings(pre: dict) -> dict:
                       loss.reduction))
 
 
-@pytest.mark.parametrize('uav_base', sorted(CLAIMED_BY_UAV))
-def test_uav_zoom_is_the_one_the_proxy_measured(uav_base):
-    """The proxy's row and the UAV base that ships its settings cannot
+@pytest.mark.parametrize('name', CLAIMED)
+def test_uav_zoom_is_the_one_the_proxy_measured(name):
+    """The proxy's rows and the UAV base that ships their settings cannot
     drift apart unnoticed: equal but for :data:`SCALE_DEPENDENT`."""
-    proxy = load('configs/synthetic/_base_/zoomdet.py')[
-        CLAIMED_BY_UAV[uav_base]]
-    uav = load(uav_base).zoomdet_preprocessor
+    proxy = load('configs/synthetic/_base_/zoomdet.py')[name]
+    uav = load('configs/uav/_base_/zoomdet.py')[name]
     assert zoom_settings(proxy) == zoom_settings(uav)
-    # and every UAV ZoomDet config puts that base's preprocessor in place
+    # and every real-data ZoomDet config puts one of them in place: the
+    # _zoomdet-paper_ twins the paper's, the others the proxy's best
+    paper = name == 'zoomdet_paper_preprocessor'
     for path in PAPER_ZOOM_CONFIGS:
-        pre = load(path).model.data_preprocessor
-        assert zoom_settings(pre) == zoom_settings(uav), path
+        if ('_zoomdet-paper_' in path) == paper:
+            pre = load(path).model.data_preprocessor
+            assert zoom_settings(pre) == zoom_settings(uav), path
