@@ -522,8 +522,9 @@ def test_yolo_zoomdet_config_is_its_uniform_twin_plus_the_zoom(path):
     assert pre.type == 'mmdet.ZoomDetYOLOv5DataPreprocessor'
     assert {k: pre[k] for k in plain if k != 'type'} == {
         k: v for k, v in plain.items() if k != 'type'}  # mean, std, bgr
-    # ../_base_/zoomdet.py's zoom: the released loss, ImageNet trunk
-    zoomdet = load('configs/uav/_base_/zoomdet.py').zoomdet_preprocessor
+    # ../_base_/zoomdet.py's paper zoom: the released loss, ImageNet trunk
+    zoomdet = load('configs/uav/_base_/zoomdet.py'
+                   ).zoomdet_paper_preprocessor
     assert pre.zoom_loss == zoomdet.zoom_loss
     assert pre.offset_net == zoomdet.offset_net
     model, twin = dict(cfg.model), dict(uniform.model)

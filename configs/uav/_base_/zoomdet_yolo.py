@@ -1,6 +1,8 @@
-# The zoom each UAV yolov8_s_zoomdet config adds to its uniform twin: that of
-# ./zoomdet.py (OffsetNet from ImageNet ResNet-18 weights, the 'authors' zoom
-# loss preset) for mmyolo's detectors. As variables the child puts in place:
+# The zoom each UAV yolov8_s_zoomdet config adds to its uniform twin: the
+# paper's of ./zoomdet.py (zoomdet_paper_preprocessor: OffsetNet from
+# ImageNet ResNet-18 weights, the 'authors' zoom loss preset) for mmyolo's
+# detectors; no YOLO proxy has measured the settings the mmdet configs
+# ship instead. As variables the child puts in place:
 # a base may not define a key its sibling does, and the hook list must
 # repeat mmyolo's own hooks (custom_hooks = [*_base_.custom_hooks,
 # _base_.box_warp_hook]).
