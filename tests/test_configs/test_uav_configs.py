@@ -349,11 +349,6 @@ def test_zoomdet_preprocessor_builds_offline(monkeypatch):
             module.zoom_loss.beta) == ('separable', 2.0, 1.0)
 
 
-#: The zoom settings that may differ between the proxy and the UAV configs
-#: because the scale differs (the canvas, the generator's input size, the
-#: size range of "small" boxes) or because the proxy runs offline (the
-#: OffsetNet's width and ImageNet trunk).
-SCALE_DEPENDENT = ('downsample', 'size_range', 'offset_net width and init')
 #: The zoom settings the UAV base ships, each the same-named variable of
 #: the synthetic proxy's base that measured it.
 CLAIMED = ('zoomdet_preprocessor', 'zoomdet_paper_preprocessor')
@@ -362,7 +357,9 @@ CLAIMED = ('zoomdet_preprocessor', 'zoomdet_paper_preprocessor')
 def zoom_settings(pre: dict) -> dict:
     """The settings of a built ZoomDetDataPreprocessor that the proxy
     measured (field, detection gradient, offset input, GT transform, loss
-    shape), with every default resolved; not the scale-dependent ones."""
+    shape), with every default resolved. Not compared, because the scale
+    or the offline proxy sets them: the canvas, ``downsample``, the loss's
+    ``size_range`` and OffsetNet's width and ImageNet init."""
     register_all_modules()
     module = MODELS.build(without_pretrained(pre))
     loss = module.zoom_loss
@@ -379,7 +376,7 @@ def zoom_settings(pre: dict) -> dict:
 @pytest.mark.parametrize('name', CLAIMED)
 def test_uav_zoom_is_the_one_the_proxy_measured(name):
     """The proxy's rows and the UAV base that ships their settings cannot
-    drift apart unnoticed: equal but for :data:`SCALE_DEPENDENT`."""
+    drift apart unnoticed (:func:`zoom_settings`)."""
     proxy = load('configs/synthetic/_base_/zoomdet.py')[name]
     uav = load('configs/uav/_base_/zoomdet.py')[name]
     assert zoom_settings(proxy) == zoom_settings(uav)
