@@ -36,6 +36,8 @@ OLD_KEYS = {
     'lzu': '44563744e0c2ae46b696dcf7787d502c07bf79a2',
     'zoomdet-rb': 'ea3e8d8328600e546af8663fe15d05630dc67060',
     'saliency-matched': '66f8ce4a53623e7ee5e9de4c022c9089344ef951',
+    # a row added after 4d4ad9e (2026-12-22), pinned as it came
+    'zoomdet-paper': '79c6626126333c31d26c3f451352dcc8c3d38969',
     'zoomdet_seed1_750': '2bbd427266c5d20fc006b487c03ce04d575f449f',
     'zoomdet_val_options': 'c290d7025b5fc38559608653563dda0a3598c08e',
     'train_ratio': 'aeb372601f3a55b53b312c38273c433ac60405ba',

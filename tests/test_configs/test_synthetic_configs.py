@@ -103,10 +103,34 @@ def test_zoomdet_is_its_first_measured_config_with_the_range_and_beta_1():
     loss_z, loss_f = pre_z.pop('zoom_loss'), pre_f.pop('zoom_loss')
     assert (loss_z.pop('beta'), loss_f.pop('beta')) == (1.0, 2.0)
     assert loss_z == loss_f and pre_z == pre_f
-    # the shared base's variables (put in place above)
-    assert zoomdet.pop('zoomdet_preprocessor')['field'] == 'separable'
-    assert zoomdet.pop('zoomdet_paper_preprocessor')['field'] == 'offsets'
     assert zoomdet == first
+
+
+@pytest.mark.parametrize('detector', ['faster-rcnn', 'retinanet'])
+def test_every_detector_zooms_as_fcos(detector):
+    """The Faster R-CNN and RetinaNet ZoomDet configs (the shared base's
+    zoomdet_preprocessor) zoom exactly as FCOS's, and their zoomdet-paper
+    twins differ from them in the zoom settings only."""
+    fcos = load(ZOOMDET)['model']['data_preprocessor']
+    for name in ('zoomdet', 'zoomdet-paper'):
+        zoom = load(f'{detector}_r18-slim_{name}_512x384_synthetic-drone.py')
+        uniform = load(f'{detector}_r18-slim_uniform_512x384_'
+                       'synthetic-drone.py')
+        pre = zoom['model'].pop('data_preprocessor')
+        plain = uniform['model'].pop('data_preprocessor')
+        assert zoom['model'] == uniform['model']
+        assert {k: pre[k] for k in plain if k != 'type'} == {
+            k: v for k, v in plain.items() if k != 'type'}
+        if name == 'zoomdet':
+            assert pre == fcos
+        else:
+            assert (pre['field'], pre['detection_grad'],
+                    pre['box_transform'], pre['zoom_loss']) == (
+                'offsets', True, 'nearest',
+                {'type': 'ZoomLoss', 'preset': 'authors'})
+        for split in ('train', 'val', 'test'):
+            assert zoom[f'{split}_dataloader']['dataset']['pipeline'] == \
+                load(ZOOMDET)[f'{split}_dataloader']['dataset']['pipeline']
 
 
 def test_random_warp_is_zoomdet_with_random_offsets_and_no_zoom_loss():
