@@ -290,16 +290,16 @@ def test_eval_memory_holds_no_grid_per_image_by_default(tiny_coco, tmp_path):
 def test_field_health_counts_folds_exactly(tool):
     """A uniform or rotated grid folds nowhere; mirroring the right half
     of the columns folds exactly that half's differences."""
-    folded_share = tool('field_health').folded_share
+    folded_share = tool('field_health').folded_share  # the core's
     h, w = 6, 9
     v, u = torch.meshgrid(torch.arange(h) + 0.5, torch.arange(w) + 0.5,
                           indexing='ij')
     grid = torch.stack([u, v], dim=-1)
-    assert folded_share(grid, (h, w)) == 0.0
+    assert folded_share(grid) == 0.0
     # a quarter turn shows the source rotated, not mirrored: no fold
     turned = torch.stack([-grid[..., 1], grid[..., 0]], dim=-1)
-    assert folded_share(turned, (h, w)) == 0.0
+    assert folded_share(turned) == 0.0
     mirrored = grid.clone()
     mirrored[:, 5:, 0] = 10.0 - grid[:, 5:, 0]  # columns 5.. go right to left
     # the differences of columns 4-5 .. 7-8 (4 of 8) run backwards
-    assert folded_share(mirrored, (h, w)) == 4 / 8
+    assert folded_share(mirrored) == 4 / 8

@@ -25,16 +25,7 @@ from mmengine.config import Config
 from mmengine.dataset import pseudo_collate
 from mmdet.registry import DATASETS
 
-
-def folded_share(grid: torch.Tensor, shape: Sequence[int]) -> float:
-    """Share of the ``(h, w)`` canvas whose forward differences of the
-    ``(H, W, 2)`` source positions have a determinant <= 0."""
-    h, w = shape
-    g = grid[:h, :w].double()
-    du = g[:-1, 1:] - g[:-1, :-1]  # along x
-    dv = g[1:, :-1] - g[:-1, :-1]  # along y
-    det = du[..., 0] * dv[..., 1] - du[..., 1] * dv[..., 0]
-    return float((det <= 0).double().mean())
+from zoomdet_mm.structures.magnification import folded_share
 
 
 def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
@@ -63,9 +54,8 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
             out = model.data_preprocessor(data, training=False)
             sample = out['data_samples'][0]
             grid = sample.zoom_grid
-            shape = grid.out_shapes[0]
             mag = grid.pixel_magnification(0)
-            rows.append(dict(folded=folded_share(grid.grid[0], shape),
+            rows.append(dict(folded=folded_share(grid.points(0)),
                              mag_min=float(mag.min()),
                              mag_max=float(mag.max())))
     summary = {k: statistics.mean(r[k] for r in rows) for k in rows[0]}

@@ -109,3 +109,16 @@ def pixel_magnification(points: Tensor,
     kx, ky = uniform_scale
     return (kx * ky) / det.clamp(min=1e-12)
 
+
+
+def folded_share(points: Tensor) -> float:
+    """Share of one image's ``(h, w, 2)`` mapped canvas pixel centres
+    whose forward differences have ``det dT/dx <= 0``: where the canvas
+    shows the source mirrored or twice (a free offset field can fold; a
+    separable one cannot)."""
+    g = points.detach().double()
+    along_x = g[:-1, 1:] - g[:-1, :-1]
+    along_y = g[1:, :-1] - g[:-1, :-1]
+    det = (along_x[..., 0] * along_y[..., 1]
+           - along_x[..., 1] * along_y[..., 0])
+    return float((det <= 0).double().mean())
